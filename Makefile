@@ -1,0 +1,28 @@
+# Two commands set everything up on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[sim,dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	MUJOCO_GL=egl $(PY) -m hqp_hybrid.cli demo
+
+test: $(STAMP)
+	MUJOCO_GL=egl $(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(PY) benchmarks/tick.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
