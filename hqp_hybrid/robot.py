@@ -42,7 +42,9 @@ class Robot:
             raise ValueError(f"model must be a pinocchio.Model, got {type(model).__name__}")
         if not model.existFrame(tool_frame):
             names = [f.name for f in model.frames]
-            raise ValueError(f"tool_frame {tool_frame!r} is not a frame of the model; frames: {names}")
+            raise ValueError(
+                f"tool_frame {tool_frame!r} is not a frame of the model; frames: {names}"
+            )
         self.model = model
         self.name = name
         self.tool_frame = tool_frame

@@ -11,7 +11,11 @@ from pathlib import Path
 def example_robot_data_dir() -> Path:
     """Folder holding the ``*_description`` folders of the installed example-robot-data (v6)."""
     candidates = [
-        Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        Path(sysconfig.get_paths()[key])
+        / "cmeel.prefix"
+        / "share"
+        / "example-robot-data"
+        / "robots"
         for key in ("purelib", "platlib")
     ]
     for path in candidates:
