@@ -1,0 +1,21 @@
+"""MuJoCo simulation harness: scenes built from the robots' own URDFs, a 1 kHz torque-driven
+simulator with a tool force/torque sensor in the DESIGN §1 convention, scenario runs with metrics,
+plots and offscreen rendering (``MUJOCO_GL=egl``).
+
+Geometry: the simulator is given the **real** surfaces (φ = 0 at the tool sphere's rim); the
+controller must be given ``Simulator.controller_surface()`` = ``surface.offset(tool_radius)``.
+"""
+
+from hqp_hybrid.sim.scene import ContactSettings, Scene, build_scene
+from hqp_hybrid.sim.simulator import OtherContact, Simulator, TorqueViolations
+from hqp_hybrid.sim.urdf import prepared_urdf
+
+__all__ = [
+    "ContactSettings",
+    "OtherContact",
+    "Scene",
+    "Simulator",
+    "TorqueViolations",
+    "build_scene",
+    "prepared_urdf",
+]
