@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-from hqp_hybrid.robots import REGISTRY
 
 from hqp_hybrid.robot import Robot
+from hqp_hybrid.robots import REGISTRY
 from hqp_hybrid.sim import Simulator
 from hqp_hybrid.sim.urdf import prepared_urdf
 from hqp_hybrid.surfaces import Plane

@@ -6,6 +6,11 @@ Geometry: the simulator is given the **real** surfaces (φ = 0 at the tool spher
 controller must be given ``Simulator.controller_surface()`` = ``surface.offset(tool_radius)``.
 """
 
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"  # headless: the only backend that works here
+
 from hqp_hybrid.sim.scene import ContactSettings, Scene, build_scene
 from hqp_hybrid.sim.simulator import OtherContact, Simulator, TorqueViolations
 from hqp_hybrid.sim.urdf import prepared_urdf

@@ -159,7 +159,7 @@ def build_scene(
     timestep: float = 1e-3,
     plane_half_size: float | None = 0.25,
     cylinder_half_length: float = 0.5,
-    surface_rgba: Sequence[float] = (0.55, 0.6, 0.7, 1.0),
+    surface_rgba: Sequence[float] = (0.75, 0.7, 0.6, 1.0),
 ) -> Scene:
     """Build the MuJoCo model of ``robot`` in front of ``surfaces``.
 
@@ -240,6 +240,19 @@ def build_scene(
         actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
+    light = spec.worldbody.add_light()
+    light.pos = np.array([0.5, -0.5, 2.0])
+    light.dir = np.array([-0.2, 0.2, -1.0])
+    light.castshadow = False
+    spec.visual.headlight.ambient = np.array([0.45, 0.45, 0.45])
+    spec.visual.headlight.diffuse = np.array([0.6, 0.6, 0.6])
+    floor = spec.worldbody.add_geom()  # visual only: the robot's base level, for context
+    floor.name = "hqp_floor"
+    floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+    floor.size = np.array([2.0, 2.0, 0.1])
+    floor.contype = floor.conaffinity = 0
+    floor.rgba = np.array([0.35, 0.38, 0.42, 1.0])
+
     mu = contact.friction
     for i, surface in enumerate(surfaces):
         name = f"surface{i}"
@@ -282,7 +295,12 @@ def build_scene(
         mujoco.mj_name2id(model, obj.mjOBJ_PAIR, f"tool_surface{i}") for i in range(len(surfaces))
     )
     robot_geoms = np.array(
-        [g for g in range(model.ngeom) if g != tool_geom and g not in surface_geoms], dtype=int
+        [
+            g
+            for g in range(model.ngeom)
+            if g != tool_geom and g not in surface_geoms and int(model.geom_bodyid[g]) != 0
+        ],
+        dtype=int,
     )
     force_id = mujoco.mj_name2id(model, obj.mjOBJ_SENSOR, FORCE_SENSOR)
     torque_id = mujoco.mj_name2id(model, obj.mjOBJ_SENSOR, TORQUE_SENSOR)
