@@ -11,16 +11,53 @@ import os
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"  # headless: the only backend that works here
 
+from hqp_hybrid.sim.ik import IKFailed, solve_ik
+from hqp_hybrid.sim.paths import Circle, FigureEight, Line, Path2D, SurfaceTrajectory
+from hqp_hybrid.sim.plot import plot_run
+from hqp_hybrid.sim.render import (
+    RenderingUnavailable,
+    render_frames,
+    render_run,
+    write_video,
+)
+from hqp_hybrid.sim.scenario import (
+    PHASES,
+    Metrics,
+    RunLog,
+    Scenario,
+    default_controller,
+    initial_configuration,
+    run,
+)
 from hqp_hybrid.sim.scene import ContactSettings, Scene, build_scene
 from hqp_hybrid.sim.simulator import OtherContact, Simulator, TorqueViolations
 from hqp_hybrid.sim.urdf import prepared_urdf
 
 __all__ = [
+    "PHASES",
+    "Circle",
     "ContactSettings",
+    "FigureEight",
+    "IKFailed",
+    "Line",
+    "Metrics",
     "OtherContact",
+    "Path2D",
+    "RenderingUnavailable",
+    "RunLog",
+    "Scenario",
     "Scene",
     "Simulator",
+    "SurfaceTrajectory",
     "TorqueViolations",
     "build_scene",
+    "default_controller",
+    "initial_configuration",
+    "plot_run",
     "prepared_urdf",
+    "render_frames",
+    "render_run",
+    "run",
+    "solve_ik",
+    "write_video",
 ]

@@ -53,8 +53,8 @@ def _add_geom(scn: mujoco.MjvScene) -> mujoco.MjvGeom | None:
 def draw_path(
     scn: mujoco.MjvScene,
     points: np.ndarray,
-    rgba: Sequence[float] = (0.1, 0.4, 1.0, 1.0),
-    width: float = 0.0015,
+    rgba: Sequence[float] = (0.1, 0.35, 1.0, 1.0),
+    width: float = 0.002,
     max_segments: int = 200,
 ) -> None:
     """Draw the polyline ``points`` (k×3, m) as thin capsules (at most ``max_segments``)."""
@@ -104,13 +104,20 @@ def draw_arrow(
 
 
 def framing_camera(
-    points: np.ndarray, distance: float = 0.9, azimuth: float = 140.0, elevation: float = -25.0
+    points: np.ndarray,
+    distance: float | None = None,
+    azimuth: float = 140.0,
+    elevation: float = -30.0,
 ) -> mujoco.MjvCamera:
-    """A free camera looking at the centre of ``points`` (e.g. the tool path)."""
+    """A free camera looking at the centre of ``points`` (e.g. the tool path), from
+    ``distance`` (m; default 0.45 m or 4× the points' extent, whichever is larger)."""
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     points = np.atleast_2d(np.asarray(points, dtype=float))
-    cam.lookat[:] = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    cam.lookat[:] = 0.5 * (lo + hi)
+    if distance is None:
+        distance = max(0.45, 4.0 * float(np.linalg.norm(hi - lo)))
     cam.distance = distance
     cam.azimuth = azimuth
     cam.elevation = elevation
@@ -198,3 +205,33 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 12.
     else:
         raise ValueError(f"path must end in .gif or .mp4, got {path.name!r}")
     return path
+
+
+def render_run(
+    log,
+    path: str | Path,
+    *,
+    fps: float = 12.0,
+    width: int = 320,
+    height: int = 240,
+    force_scale: float = 0.006,
+    camera: mujoco.MjvCamera | None = None,
+) -> Path:
+    """Render a :class:`~hqp_hybrid.sim.scenario.RunLog` to a GIF or MP4: the arm, the tool path
+    so far and the measured contact force ``F_c`` as an arrow at the tool. At 320×240 and 12 fps a
+    5 s run is a GIF of a few hundred kB."""
+    if camera is None:
+        slide = log.mask("slide")
+        camera = framing_camera(log.x[slide] if slide.any() else log.x)
+    frames = render_frames(
+        log.sim.scene,
+        log.q,
+        tool_path=log.x,
+        wrench=log.wrench,
+        fps=fps,
+        width=width,
+        height=height,
+        force_scale=force_scale,
+        camera=camera,
+    )
+    return write_video(frames, path, fps=fps)

@@ -31,6 +31,7 @@ from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.robot import Robot
 from hqp_hybrid.sim.ik import solve_ik
 from hqp_hybrid.sim.paths import Circle, Path2D, SurfaceTrajectory, tool_down_rotation
+from hqp_hybrid.sim.scene import ContactSettings
 from hqp_hybrid.sim.simulator import Simulator
 from hqp_hybrid.surfaces import Cylinder, Plane, Sphere, Surface
 
@@ -57,6 +58,9 @@ class Scenario:
         path_ramp: Smooth start and stop of the path (s).
         force: Desired contact force f_d while sliding (N).
         friction: Tool-surface μ.
+        contact: Full contact settings (then ``friction`` is ignored). MuJoCo's ``solref`` is
+            mass-normalised: the same settings give a stiffer contact (N/m) on an arm with a
+            larger effective mass at the tool (UR5 ≈ 3× the Panda at the default start).
         gains, law, task, solver, priorities, torque_limits, max_force, contact_threshold: Passed
             to the controller (DESIGN §4); ``torque_limits`` also sets the simulator's violation
             count (default ``robot.effort_limit``).
@@ -83,6 +87,7 @@ class Scenario:
     path_ramp: float = 0.5
     force: float = 10.0
     friction: float = 0.2
+    contact: ContactSettings | None = None
     gains: Gains | None = None
     law: str = "K"
     task: str = "position"
@@ -409,7 +414,8 @@ def run(
     sim = Simulator(
         robot,
         [scenario.surface],
-        friction=scenario.friction,
+        friction=scenario.friction if scenario.contact is None else None,
+        contact=scenario.contact,
         torque_limits=scenario.torque_limits,
         noise_std=scenario.noise_std,
         bias=scenario.bias,
