@@ -1,0 +1,344 @@
+r"""Strict priorities: the lexicographic cascade, solved in the null space of the levels above.
+
+Level k minimises ½‖A_k x − b_k‖² over the set S_{k−1} of points that satisfy the hard
+constraints and keep every higher level at its optimum. S_{k−1} is the set of feasible x
+with ``A_j x = A_j x_j*`` for every j < k: the optimum of a level is unique in A_j x
+because its objective is strictly convex in A_j x. Instead of adding these rows as
+equality constraints (dependent rows, and numerically infeasible with active
+inequalities), we parametrise them away. With x_{k−1} the current point and Z_k an
+orthonormal basis of the directions still free,
+
+    x = x_{k−1} + Z_k z,      Z_k = null([E; A_1; …; A_{k−1}; rows pinned above]),
+
+level k is an inequality-only QP in z:
+
+    min ½ zᵀ (Z_kᵀ A_kᵀ A_k Z_k / s + ε I) z − (Z_kᵀ A_kᵀ (b_k − A_k x_{k−1}) / s)ᵀ z
+    s.t.  lo0 − G0 x_{k−1} ≤ G0 Z_k z ≤ hi0 − G0 x_{k−1},     G0 = [C; I],
+
+with s = max diag(Z_kᵀ A_kᵀ A_k Z_k) (so ‖H‖ ≈ 1 and tolerances are in units of x)
+and rows scaled to unit norm. Properties this buys:
+
+- The higher levels' task values are kept exactly (to rounding), not to a tolerance.
+- z = 0 is feasible at every level after the first one that solved: the bounds are
+  clamped to ``lo ≤ 0 ≤ hi`` so a point within tolerance of a bound stays admissible, so
+  a lower level can fail only numerically (iteration cap, degeneracy).
+- A row whose multiplier was strictly positive at a higher level is active on the whole
+  of S_{k−1} (convex QP: one multiplier vector serves every optimal point), so it is
+  *pinned*: added to the rows whose null space Z_{k+1} spans. This removes the
+  degenerate vertices (more active rows than free directions) on which DAQP otherwise
+  declared 2.4 % of random lower-level QPs infeasible; with pinning 0.07 % (measured on
+  3000 random 3-level problems, N = 8).
+
+Regularisation (backends that need H ≻ 0: DAQP, quadprog): ε I with ε = 1e-9 relative
+to ‖H‖ (``regularization``). Its bias, ε/(σ² + ε) per direction of singular value σ,
+is removed by proximal refinement: re-solve with g − ε z (same H and active set, DAQP
+reuses its factorisation) until z stops changing; the limit is the exact solution of
+the unregularised level (the minimum-norm one in directions no level determines).
+Measured on random hierarchies with no active inequality: error vs the null-space
+pseudo-inverse reference ≤ 3e-11 relative with refinement, up to 6e-7 without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import lapack
+
+from hqp_hybrid.qp.backends import QPBackend
+from hqp_hybrid.qp.guards import HardRows
+from hqp_hybrid.qp.problem import FloatArray
+
+_TINY = float(np.finfo(float).tiny)
+
+
+@dataclass(frozen=True, slots=True)
+class CascadeSettings:
+    """Numerical settings of the level reduction (defaults are the measured choices).
+
+    Attributes:
+        regularization: ε of the ε I term, relative to ‖H‖ (only when the backend needs
+            H ≻ 0, or always when ``regularize_all``).
+        refine_iter: Maximum proximal refinement solves per level (0 disables).
+        refine_tol: Refinement stops when the predicted remaining bias is below
+            refine_tol · (1 + ‖z‖∞). Each solve contracts the bias by ρ ≈ ε/σ², and the
+            step it took, δ = ‖Δz‖∞, is the bias it removed, so the bias left is about
+            δ·ρ ≈ δ²/‖z‖: stop when (δ / (1 + ‖z‖∞))² ≤ refine_tol (one solve at
+            ε = 1e-9 for levels of condition number below ~20, two up to ~700).
+        rank_tol: Singular values below rank_tol · σ_max count as zero (null spaces) and
+            rows of G0 Z shorter than rank_tol · ‖G0 row‖ are constant (dropped).
+        mu_tol: A row is pinned when |multiplier| > mu_tol · max(1, ‖g‖∞).
+        feas_tol: A level's x is accepted only if no hard row is violated by more than
+            feas_tol · (1 + |row value|).
+        regularize_all: Add ε I for every backend (not only those that need it).
+        polish: Polish every level (``None``: the backend's default, on for ProxQP):
+            re-solve the KKT system of the backend's active set exactly, keep it only
+            if it is primal feasible and its multipliers have the right signs.
+    """
+
+    regularization: float = 1e-9
+    refine_iter: int = 3
+    refine_tol: float = 1e-13
+    rank_tol: float = 1e-10
+    mu_tol: float = 1e-8
+    feas_tol: float = 1e-6
+    regularize_all: bool = False
+    polish: bool | None = None
+
+
+class LevelOutcome(NamedTuple):
+    """Result of one level: ``status`` is ``"solved"``, ``"skipped"`` or a failure."""
+
+    status: str
+    iterations: int
+
+
+class Reduction:
+    """The cascade's state: current point x, free directions Z (N×d), pinned rows.
+
+    ``feasible`` is true once x has been returned by a QP (or checked) and satisfies
+    the hard rows; only then are the bounds of later levels clamped around it.
+    """
+
+    __slots__ = ("Z", "feasible", "pinned", "x")
+
+    def __init__(self, x: FloatArray, Z: FloatArray, m: int) -> None:
+        self.x = x
+        self.Z = Z
+        self.pinned = np.zeros(m, dtype=bool)
+        self.feasible = False
+
+
+def _svd(M: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """Full SVD through LAPACK dgesvd (3 µs instead of numpy's 9 µs at these sizes)."""
+    U, S, Vt, info = lapack.dgesvd(M)
+    return None if info != 0 else (U, S, Vt)
+
+
+def _rank(S: FloatArray, rank_tol: float) -> int:
+    return int(np.count_nonzero(S > rank_tol * max(float(S[0]), _TINY))) if S.size else 0
+
+
+def initial_reduction(
+    E: FloatArray, e: FloatArray, n_var: int, m: int, settings: CascadeSettings
+) -> Reduction | None:
+    """Minimum-norm solution of ``E x = e`` and an orthonormal basis of null(E).
+
+    Returns ``None`` when ``E x = e`` has no solution (residual above ``feas_tol``).
+    """
+    if E.shape[0] == 0:
+        return Reduction(np.zeros(n_var), np.eye(n_var), m)
+    svd = _svd(E)
+    if svd is None:
+        return None
+    U, S, Vt = svd
+    rank = _rank(S, settings.rank_tol)
+    x0 = Vt[:rank].T @ ((U[:, :rank].T @ e) / S[:rank])
+    scale = 1.0 + float(np.abs(e).max()) + float(np.abs(E).max() * np.abs(x0).max())
+    if float(np.abs(E @ x0 - e).max()) > settings.feas_tol * scale:
+        return None
+    return Reduction(x0, np.ascontiguousarray(Vt[rank:].T), m)
+
+
+def _reduced_rows(
+    red: Reduction, hard: HardRows, settings: CascadeSettings
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Rows of the level QP in z: (G, lo, hi, dead) with unit-norm live rows."""
+    G = hard.G0 @ red.Z
+    v = hard.G0 @ red.x
+    lo = hard.lo0 - v
+    hi = hard.hi0 - v
+    if red.feasible:
+        np.minimum(lo, 0.0, out=lo)
+        np.maximum(hi, 0.0, out=hi)
+    nr = np.sqrt(np.einsum("ij,ij->i", G, G))
+    dead = red.pinned | (nr <= settings.rank_tol * hard.row_norms)
+    if dead.any():
+        nr[dead] = 1.0
+        G /= nr[:, None]
+        G[dead] = 0.0
+        lo /= nr
+        hi /= nr
+        lo[dead] = -np.inf
+        hi[dead] = np.inf
+    else:
+        G /= nr[:, None]
+        lo /= nr
+        hi /= nr
+    return G, lo, hi, dead
+
+
+def solve_level(
+    red: Reduction,
+    A: FloatArray,
+    b: FloatArray,
+    hard: HardRows,
+    backend: QPBackend,
+    settings: CascadeSettings,
+    *,
+    reduce_after: bool,
+    warm_x: FloatArray | None = None,
+) -> LevelOutcome:
+    """Solve one level in the null space of the levels above; update ``red`` in place.
+
+    On success ``red.x`` is the level's optimum over S_{k−1} (finite; its hard rows are
+    left to the caller to check); with ``reduce_after`` the basis ``red.Z`` is shrunk to
+    the directions that keep this level optimal as well. On failure ``red`` is left
+    untouched (the caller keeps the previous level's x).
+
+    Args:
+        red: Cascade state (modified).
+        A, b: Level data, shapes (r, N), (r,).
+        hard: Hard rows ``lo0 ≤ G0 x ≤ hi0``.
+        backend: QP backend of this level.
+        settings: Numerical settings.
+        reduce_after: Compute the null space for a following level.
+        warm_x: This level's solution at the previous tick (primal warm start).
+    """
+    d = red.Z.shape[1]
+    if d == 0 or A.shape[0] == 0:
+        return LevelOutcome("skipped", 0)
+    AZ = A @ red.Z
+    H = AZ.T @ AZ
+    s = float(H.diagonal().max())
+    if not s > settings.rank_tol**2 * float(np.einsum("ij,ij->", A, A)):
+        # the level has no influence left on the free directions: nothing to optimise
+        return LevelOutcome("skipped", 0)
+    inv_s = 1.0 / s
+    H *= inv_s
+    g = AZ.T @ (A @ red.x - b)
+    g *= inv_s
+    eps = settings.regularization if (backend.needs_pd or settings.regularize_all) else 0.0
+    polish = backend.polish_default if settings.polish is None else settings.polish
+    H_exact = H.copy() if polish else H
+    if eps > 0.0:
+        H.flat[:: d + 1] += eps
+    G, lo, hi, dead = _reduced_rows(red, hard, settings)
+    z0 = None if warm_x is None else red.Z.T @ (warm_x - red.x)
+    out = backend.solve(H, g, G, lo, hi, z0)
+    iterations = out.iterations
+    if out.status != "solved" or out.z is None:
+        return LevelOutcome(out.status, iterations)
+    z, duals = out.z, out.duals
+    if eps > 0.0 and not polish:
+        for _ in range(settings.refine_iter):
+            ref = backend.resolve(g - eps * z)
+            iterations += ref.iterations
+            if ref.status != "solved" or ref.z is None:
+                break  # keep the regularised (biased but feasible) solution
+            step = float(np.abs(ref.z - z).max()) / (1.0 + float(np.abs(ref.z).max()))
+            z, duals = ref.z, ref.duals
+            if step * step <= settings.refine_tol:
+                break
+    if polish:
+        z = polish_level(H_exact, g, G, lo, hi, z, duals)
+    if not np.isfinite(z.sum()):
+        return LevelOutcome("failed", iterations)
+    # the hard rows are checked by the caller on the final x (and walked back from there
+    # if needed), not here: one check per solve instead of one per level
+    red.x = red.x + red.Z @ z
+    red.feasible = True
+    if reduce_after:
+        _shrink(red, AZ * np.sqrt(inv_s), G, g, duals, dead, settings)
+    return LevelOutcome("solved", iterations)
+
+
+def polish_level(
+    H: FloatArray,
+    g: FloatArray,
+    G: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    z: FloatArray,
+    duals: FloatArray | None,
+    tol: float = 1e-9,
+) -> FloatArray:
+    """Exact solution for the backend's active set, if it is optimal; else ``z``.
+
+    With W the rows holding a nonzero multiplier and c their bound (upper if the
+    multiplier is positive), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in
+    the least-squares sense (minimum norm if H is singular) and keep the result only if
+    every row is within ``tol`` of feasibility and ``y`` has the multipliers' signs.
+    With nothing active this is the exact (minimum-norm) unconstrained minimiser.
+    """
+    d = H.shape[0]
+    active = np.zeros(G.shape[0], dtype=bool) if duals is None else duals != 0.0
+    na = int(active.sum())
+    if na:
+        assert duals is not None
+        W = G[active]
+        upper = duals[active] > 0.0
+        K = np.zeros((d + na, d + na))
+        K[:d, :d] = H
+        K[:d, d:] = W.T
+        K[d:, :d] = W
+        rhs = np.concatenate([-g, np.where(upper, hi[active], lo[active])])
+        sol = np.linalg.lstsq(K, rhs, rcond=1e-13)[0]
+        zp, y = sol[:d], sol[d:]
+        if np.any(np.where(upper, y < -tol, y > tol)):
+            return z
+    else:
+        zp = np.linalg.lstsq(H, -g, rcond=1e-13)[0]
+    Gz = G @ zp
+    with np.errstate(invalid="ignore"):
+        ok = bool(np.all(Gz <= hi + tol * (1.0 + np.abs(hi)))
+                  and np.all(Gz >= lo - tol * (1.0 + np.abs(lo))))
+    if not (ok and np.isfinite(zp).all()):
+        return z
+    return zp
+
+
+def _shrink(
+    red: Reduction,
+    AZn: FloatArray,
+    G: FloatArray,
+    g: FloatArray,
+    duals: FloatArray | None,
+    dead: FloatArray,
+    settings: CascadeSettings,
+) -> None:
+    """Restrict Z to null([A Z; rows with a strictly positive multiplier])."""
+    rows = AZn
+    if duals is not None:
+        thr = settings.mu_tol * max(1.0, float(np.abs(g).max()))
+        strong = (np.abs(duals) > thr) & ~dead
+        if strong.any():
+            red.pinned |= strong
+            rows = np.vstack([AZn, G[strong]])
+    svd = _svd(rows)
+    if svd is None:  # not expected with finite data; keep every direction free
+        return
+    _, S, Vt = svd
+    red.Z = red.Z @ Vt[_rank(S, settings.rank_tol):].T
+
+
+def _feasibility(
+    red: Reduction, hard: HardRows, backend: QPBackend, settings: CascadeSettings
+) -> LevelOutcome:
+    """Project x onto the hard set within its free directions: min ½‖z‖² s.t. rows."""
+    d = red.Z.shape[1]
+    if hard.admits(red.x, settings.feas_tol * 1e-3):
+        red.feasible = True
+        return LevelOutcome("skipped", 0)
+    if d == 0:
+        return LevelOutcome("infeasible", 0)
+    G, lo, hi, _ = _reduced_rows(red, hard, settings)
+    out = backend.solve(np.eye(d), np.zeros(d), G, lo, hi, None)
+    if out.status != "solved" or out.z is None:
+        return LevelOutcome(out.status, out.iterations)
+    x_new = red.x + red.Z @ out.z
+    if not hard.admits(x_new, settings.feas_tol):
+        return LevelOutcome("failed", out.iterations)
+    red.x = x_new
+    red.feasible = True
+    return LevelOutcome("skipped", out.iterations)
+
+
+def ensure_feasible(
+    red: Reduction, hard: HardRows, backend: QPBackend, settings: CascadeSettings
+) -> LevelOutcome:
+    """Make ``red.x`` feasible when no level QP did (no level, or all were skipped)."""
+    if red.feasible:
+        return LevelOutcome("skipped", 0)
+    return _feasibility(red, hard, backend, settings)

@@ -1,0 +1,250 @@
+"""Input and output guards of the QP layer (DESIGN §5: no crash, no silent NaN).
+
+Two kinds of bad input are told apart:
+
+- *programming errors* (a shape that does not match the solver's fixed dimensions, a
+  wrong number of levels or names): :func:`validate` raises ``ValueError`` naming the
+  argument;
+- *bad numbers* (NaN or inf where a finite value is needed, l > u, lb > ub, a bound
+  that can never hold such as l = +inf, a negative weight): :func:`validate` returns a
+  message and the solver reports ``status="bad_data"`` without calling a backend.
+
+After a solve, :meth:`HardRows.admits`, :func:`hard_violation` and
+:func:`equality_violation` measure how far x is from the hard set, each row's violation
+scaled by ``1 + |row value|`` (relative for large values, absolute near 0).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
+
+
+class HardRows:
+    """Every hard inequality as one stack ``lo0 ≤ G0 x ≤ hi0`` with ``G0 = [C; I]``.
+
+    Attributes:
+        G0: (p + N, N) rows: the p rows of C, then the identity (bounds).
+        lo0, hi0: (p + N,) lower / upper limits, ±inf allowed.
+        row_norms: Euclidean norm of each row of G0 (≥ tiny).
+    """
+
+    __slots__ = ("G0", "hi0", "lo0", "row_norms")
+
+    def __init__(self, G0: FloatArray, lo0: FloatArray, hi0: FloatArray,
+                 row_norms: FloatArray) -> None:
+        self.G0 = G0
+        self.lo0 = lo0
+        self.hi0 = hi0
+        self.row_norms = row_norms
+
+    def violation(self, x: FloatArray) -> FloatArray:
+        """Per-row violation ``max(lo0 − G0 x, G0 x − hi0)`` (≤ 0 when satisfied)."""
+        v = self.G0 @ x
+        return np.maximum(self.lo0 - v, v - self.hi0)
+
+    def admits(self, x: FloatArray, tol: float) -> bool:
+        """x is finite and no row is violated by more than tol · (1 + |G0_i x|)."""
+        if not np.isfinite(x).all():
+            return False
+        if self.G0.shape[0] == 0:
+            return True
+        v = self.G0 @ x
+        return not bool((np.maximum(self.lo0 - v, v - self.hi0) > tol * (1.0 + np.abs(v))).any())
+
+
+def hard_violation(x: FloatArray, hard: HardRows) -> float:
+    """Largest violation of a hard row, scaled by 1 + |row value| (0 when feasible)."""
+    if hard.G0.shape[0] == 0:
+        return 0.0
+    v = hard.G0 @ x
+    worst = float((np.maximum(hard.lo0 - v, v - hard.hi0) / (1.0 + np.abs(v))).max())
+    return float("inf") if np.isnan(worst) else max(worst, 0.0)
+
+
+def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
+    """Largest scaled residual |E x − e| / (1 + |e_i| + ‖E_i‖∞ ‖x‖∞)."""
+    if E.shape[0] == 0:
+        return 0.0
+    scale = 1.0 + np.abs(e) + np.abs(E).max(axis=1) * float(np.abs(x).max())
+    return float((np.abs(E @ x - e) / scale).max())
+
+
+def active_rows(
+    x: FloatArray, hard: HardRows, names: Sequence[RowName], tol: float
+) -> tuple[str, ...]:
+    """Names of the rows of G0 at a limit at x: |G0_i x − limit| ≤ tol · (1 + |G0_i x|).
+
+    A :data:`RowName` pair ``(lower, upper)`` reports the side that binds; a plain name
+    is reported once whichever side binds.
+    """
+    if hard.G0.shape[0] == 0:
+        return ()
+    v = hard.G0 @ x
+    band = tol * (1.0 + np.abs(v))
+    at_hi = v >= hard.hi0 - band
+    at_lo = v <= hard.lo0 + band
+    out: list[str] = []
+    for i in np.flatnonzero(at_hi | at_lo):
+        name = names[i]
+        if isinstance(name, tuple):
+            if at_lo[i]:
+                out.append(name[0])
+            if at_hi[i] and not (at_lo[i] and name[1] == name[0]):
+                out.append(name[1])
+        else:
+            out.append(name)
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True)
+class Checked:
+    """A problem converted to float arrays of the solver's dimensions.
+
+    ``bad`` is ``None`` for usable data, else a message naming the offending field.
+    """
+
+    A: tuple[FloatArray, ...]
+    b: tuple[FloatArray, ...]
+    weights: tuple[float, ...]
+    E: FloatArray
+    e: FloatArray
+    C: FloatArray
+    l: FloatArray  # noqa: E741
+    u: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    bad: str | None
+
+
+def _matrix(value: object, rows: int, n: int, what: object) -> FloatArray:
+    if value is None:
+        if rows:
+            raise ValueError(f"{what} is None but the solver was built for {rows} rows")
+        return np.zeros((0, n))
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (rows, n):
+        if arr.ndim == 1 and rows == 1 and arr.shape[0] == n:
+            return arr.reshape(1, n)
+        raise ValueError(f"{what} has shape {arr.shape}, expected ({rows}, {n})")
+    return arr
+
+
+def _vector(value: object, rows: int, what: object, fill: FloatArray | None = None
+            ) -> FloatArray:
+    if value is None:
+        if fill is not None:
+            return fill
+        if rows:
+            raise ValueError(f"{what} is None but the solver was built for {rows} rows")
+        return np.zeros(0)
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (rows,):
+        if arr.ndim == 0 and rows == 1:
+            return arr.reshape(1)
+        raise ValueError(f"{what} has shape {arr.shape}, expected ({rows},)")
+    return arr
+
+
+class _Field:
+    """A lazily formatted field name for error messages (formatted only on error)."""
+
+    __slots__ = ("k", "name", "part")
+
+    def __init__(self, part: str, k: int, name: str) -> None:
+        self.part, self.k, self.name = part, k, name
+
+    def __str__(self) -> str:
+        return f"levels[{self.k}].{self.part} ({self.name!r})"
+
+
+_NO_FILL: dict[tuple[int, float], FloatArray] = {}
+
+
+def _fill(n: int, value: float) -> FloatArray:
+    """A cached read-only constant vector (missing bounds), never written to."""
+    key = (n, value)
+    arr = _NO_FILL.get(key)
+    if arr is None:
+        arr = np.full(n, value)
+        arr.setflags(write=False)
+        _NO_FILL[key] = arr
+    return arr
+
+
+def validate(
+    problem: Problem, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int
+) -> Checked:
+    """Check shapes (``ValueError``) and values (``Checked.bad``) of one tick's problem.
+
+    Args:
+        problem: The problem to check.
+        n_var: N, the solver's number of variables.
+        level_rows: Row count of each level, fixed at construction.
+        n_eq: Rows of E.
+        n_ineq: Rows of C.
+    """
+    levels = problem.levels
+    if len(levels) != len(level_rows):
+        raise ValueError(
+            f"problem.levels has {len(levels)} levels, the solver was built with "
+            f"level_rows={list(level_rows)}"
+        )
+    As, bs, ws = [], [], []
+    for k, (lev, r) in enumerate(zip(levels, level_rows, strict=True)):
+        As.append(_matrix(lev.A, r, n_var, _Field("A", k, lev.name)))
+        bs.append(_vector(lev.b, r, _Field("b", k, lev.name)))
+        ws.append(float(lev.weight))
+    E = _matrix(problem.E, n_eq, n_var, "E")
+    e = _vector(problem.e, n_eq, "e")
+    C = _matrix(problem.C, n_ineq, n_var, "C")
+    l = _vector(problem.l, n_ineq, "l", _fill(n_ineq, -np.inf))  # noqa: E741
+    u = _vector(problem.u, n_ineq, "u", _fill(n_ineq, np.inf))
+    lb = _vector(problem.lb, n_var, "lb", _fill(n_var, -np.inf))
+    ub = _vector(problem.ub, n_var, "ub", _fill(n_var, np.inf))
+    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+        raise ValueError(f"ineq_names has {len(problem.ineq_names)} names, expected {n_ineq}")
+    if problem.bound_names is not None and len(problem.bound_names) != n_var:
+        raise ValueError(f"bound_names has {len(problem.bound_names)} names, expected {n_var}")
+    bad = _bad_values(As, bs, ws, levels, E, e, C, l, u, lb, ub)
+    return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, bad)
+
+
+def _finite(arr: FloatArray) -> bool:
+    # one reduction instead of an elementwise pass: NaN and ±inf propagate into the sum
+    # (an overflow to inf of huge-but-finite data also counts as bad, which it is)
+    return math.isfinite(arr.sum())
+
+
+def _bad_values(As, bs, ws, levels, E, e, C, l, u, lb, ub) -> str | None:  # noqa: E741
+    for k, (A, b, w) in enumerate(zip(As, bs, ws, strict=True)):
+        name = levels[k].name
+        if not _finite(A):
+            return f"levels[{k}].A ({name!r}) is not finite"
+        if not _finite(b):
+            return f"levels[{k}].b ({name!r}) is not finite"
+        if not (w >= 0.0 and w < np.inf):
+            return f"levels[{k}].weight ({name!r}) = {w} is not a finite weight >= 0"
+    for what, arr in (("E", E), ("e", e), ("C", C)):
+        if not _finite(arr):
+            return f"{what} is not finite"
+    for lo_name, hi_name, lo, hi in (("l", "u", l, u), ("lb", "ub", lb, ub)):
+        # NaN fails every comparison (and is the max / min of an array holding it), so
+        # these three tests also catch NaN
+        if lo.size and not ((lo <= hi).all() and lo.max() < np.inf and hi.min() > -np.inf):
+            return _bound_message(lo_name, hi_name, lo, hi)
+    return None
+
+
+def _bound_message(lo_name: str, hi_name: str, lo: FloatArray, hi: FloatArray) -> str:
+    if np.isnan(lo).any() or np.isnan(hi).any():
+        return f"{lo_name} or {hi_name} contains NaN"
+    if (lo == np.inf).any() or (hi == -np.inf).any():
+        return f"{lo_name} = +inf or {hi_name} = -inf: a row that can never hold"
+    i = int(np.flatnonzero(lo > hi)[0])
+    return f"{lo_name}[{i}] = {lo[i]} > {hi_name}[{i}] = {hi[i]}"
