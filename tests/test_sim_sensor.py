@@ -144,3 +144,20 @@ def test_torque_violations_are_counted_not_clipped(panda) -> None:
     assert np.abs(sim.v).max() < 1e-3  # the full torque was applied: the arm is held
     with pytest.raises(ValueError, match="tau"):
         sim.step(np.full(panda.nv, np.nan))
+
+
+def test_divergence_is_flagged(monkeypatch, tmp_path) -> None:
+    """The xArm7's last link has 1e-4 kg·m² about its axis: explicit joint damping above
+    2·I/dt = 0.2 N·m·s/rad is unstable at 1 kHz, and MuJoCo flags it."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT in the working directory
+    robot = Robot.load("xarm7")
+    floor = Plane((0.5, 0.0, -1.0), (0.0, 0.0, 1.0))
+    for damping, unstable in ((0.1, False), (3.0, True)):
+        sim = Simulator(robot, [floor])
+        sim.reset(robot.q_home, np.full(robot.nv, 0.5))
+        g = sim.gravity_torque()
+        for _ in range(200):
+            sim.step(g - damping * sim.v)
+            if sim.diverged:
+                break
+        assert sim.diverged is unstable

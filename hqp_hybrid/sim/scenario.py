@@ -596,7 +596,7 @@ def run(
             aborted = f"non-finite torque at t = {t:.3f} s"
             break
         sim.step(tau)
-        if not np.all(np.isfinite(sim.q)) or np.abs(sim.v).max() > 1e3:
+        if sim.diverged or not np.all(np.isfinite(sim.q)) or np.abs(sim.v).max() > 1e3:
             aborted = f"simulation diverged at t = {sim.time:.3f} s"
             break
         bar.update(sim.time)

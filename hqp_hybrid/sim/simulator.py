@@ -14,6 +14,7 @@ from hqp_hybrid.surfaces import Plane, Surface
 
 _FAR = 1e3  # m: where a removed surface is moved to
 _LIMIT_JOINT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 @dataclass
@@ -326,6 +327,12 @@ class Simulator:
         return self._surface_active[index]
 
     # --- reports -----------------------------------------------------------------------------
+    @property
+    def diverged(self) -> bool:
+        """MuJoCo flagged a bad acceleration (NaN/inf/huge q̈) since :meth:`reset`: it then resets
+        the state itself (and writes ``MUJOCO_LOG.TXT`` in the working directory)."""
+        return bool(self.data.warning[_BADQACC].number > 0)
+
     def torque_violations(self) -> TorqueViolations:
         """Torque-limit violations since :meth:`reset`."""
         return TorqueViolations(
