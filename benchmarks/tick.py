@@ -1,0 +1,139 @@
+"""Per-tick cost of HybridController.step on the Panda, and PlaCo's DynamicsSolver as a peer.
+
+Prints median and p99 µs per tick for the closed forms K and D, QP-K and QP-D (strict and
+weighted, fast path on and off, with and without binding torque limits), each QP's ratio to the
+closed-form tick of its law measured in the same run, and PlaCo. Run: ``python benchmarks/tick.py``
+(``make bench``). Numbers on a shared 2-core machine are noisy: compare ratios within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import hqp_hybrid as hh
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
+    """A Panda pressing 10 N on a table while sliding, near home; ``binding`` asks for a large
+    motion correction so that 0.3× torque limits bind."""
+    q = robot.q_home + rng.normal(scale=0.02, size=robot.nq)
+    v = rng.normal(scale=0.05, size=robot.nv)
+    pose = robot.tool_pose(q)
+    dx = np.array([0.06, 0.04, 0.0]) if binding else rng.normal(scale=0.001, size=3)
+    target = hh.Target(
+        position=pose.translation + dx,
+        velocity=np.array([0.05, 0.0, 0.0]),
+        rotation=pin.exp3(rng.normal(scale=0.01, size=3)) @ pose.rotation,
+        force=10.0,
+    )
+    wrench = np.array([0.3, -0.2, 10.2, 0.0, 0.0, 0.0])
+    return q, v, wrench, target
+
+
+def time_controller(
+    ctrl: hh.HybridController, ticks: list, repeat: int
+) -> tuple[float, float, dict]:
+    for tick in ticks[:50]:
+        ctrl.step(*tick)
+    samples = []
+    statuses: dict[str, int] = {}
+    gc.disable()
+    try:
+        for _ in range(repeat):
+            for tick in ticks:
+                t0 = time.perf_counter_ns()
+                cmd = ctrl.step(*tick)
+                samples.append(time.perf_counter_ns() - t0)
+                statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
+    finally:
+        gc.enable()
+    us = np.array(samples) / 1e3
+    return float(np.median(us)), float(np.percentile(us, 99)), statuses
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=int, default=200, help="distinct states per case")
+    parser.add_argument("--repeat", type=int, default=10, help="passes over the states")
+    parser.add_argument("--backend", default="daqp")
+    args = parser.parse_args()
+
+    robot = hh.Robot.load("panda")
+    rng = np.random.default_rng(0)
+    x0 = robot.tool_pose(robot.q_home).translation
+    table = hh.Plane(point=x0, normal=(0, 0, 1))
+    gains = hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1)
+    free_ticks = [contact_tick(robot, rng, False) for _ in range(args.ticks)]
+    bind_ticks = [contact_tick(robot, rng, True) for _ in range(args.ticks)]
+    tight = 0.3 * robot.effort_limit
+
+    rows = []
+    base: dict[str, float] = {}
+    for law in ("K", "D"):
+        cf = hh.HybridController(robot, table, gains, law=law, task="pose", solver="closed-form")
+        med, p99, _ = time_controller(cf, free_ticks, args.repeat)
+        base[law] = med
+        rows.append((f"closed form {law}", "-", med, p99, 1.0, "closed_form"))
+        for priorities in ("strict", "weighted"):
+            for fast in (False, True):
+                for binding in (False, True):
+                    ctrl = hh.HybridController(
+                        robot,
+                        table,
+                        gains,
+                        law=law,
+                        task="pose",
+                        priorities=priorities,
+                        backend=args.backend,
+                        fast_path=fast,
+                        torque_limits=tight if binding else None,
+                        force_fallback=False,
+                    )
+                    ticks = bind_ticks if binding else free_ticks
+                    med, p99, st = time_controller(ctrl, ticks, args.repeat)
+                    label = (
+                        f"QP-{law} {priorities}, fast path {'on' if fast else 'off'}, "
+                        f"{'limits bind' if binding else 'nothing binds'}"
+                    )
+                    main_status = max(st, key=st.get)
+                    rows.append((label, args.backend, med, p99, med / base[law], main_status))
+
+    try:
+        from placo_peer import time_ticks
+
+        placo = time_ticks(n=args.ticks * args.repeat)
+        rows.append(
+            (
+                "PlaCo DynamicsSolver (peer)",
+                "placo",
+                placo["median_us"],
+                placo["p99_us"],
+                placo["median_us"] / base["D"],
+                "-",
+            )
+        )
+    except Exception as exc:  # the peer is optional: say why it is missing
+        rows.append(
+            (f"PlaCo peer unavailable: {exc}", "-", float("nan"), float("nan"), float("nan"), "-")
+        )
+
+    print(f"Panda, pose task, {args.ticks} states × {args.repeat} passes, per step():")
+    print(
+        f"| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |"
+    )
+    print("|---|---|---:|---:|---:|---|")
+    for label, backend, med, p99, ratio, status in rows:
+        print(f"| {label} | {backend} | {med:.1f} | {p99:.1f} | {ratio:.2f} | {status} |")
+
+
+if __name__ == "__main__":
+    main()

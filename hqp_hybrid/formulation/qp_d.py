@@ -1,0 +1,148 @@
+"""QP-D: the operational-space law's QP in x = (q̈, f) (DESIGN §3).
+
+The dynamics M q̈ + h = τ + Jᵀ ν f + c_t Jᵀ S_p F_c are eliminated exactly:
+τ(x) = M q̈ − Jᵀ ν f + τ_b with τ_b = h − c_t Jᵀ S_p F_c, so the torque limits become rows of x.
+In free mode x = q̈ (no contact force). Levels:
+
+- force   f = f*                                       (1 row, contact only)
+- motion  Tᵀ (J q̈ + J̇q̇ − a_p) = 0                     (m − 1 rows; m in free mode)
+- posture L_Mᵀ (q̈ − q̈₀) = 0, M = L_M L_Mᵀ             (n rows: the M-metric, strict)
+          L_Mᵀ N̄ (q̈ − q̈₀) = 0, N̄ = I − J̄ J          (weighted: projected, so still exact)
+
+Hard: the contact row νᵀ (J q̈ + J̇q̇) = 0 (contact only), τ_lo ≤ τ(x) ≤ τ_hi, 0 ≤ f ≤ f_max,
+optional q̈ bounds from joint position/velocity limits. The strict cascade's unconstrained optimum
+is q̈ = J̄ (S_p a_p − J̇q̇) + N̄ q̈₀, f = f*, whose τ(x) is law D term by term.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hqp_hybrid.formulation.base import Bounds, Dims, Evaluation, Formulation
+from hqp_hybrid.laws import Reference
+from hqp_hybrid.qp import Problem
+from hqp_hybrid.state import RobotState
+
+
+class QPD(Formulation):
+    """QP-D (variables q̈ and, in contact, the normal force f)."""
+
+    law = "D"
+
+    def __init__(
+        self, n: int, m: int, order: tuple[str, ...], weighted: bool, joint_limits: bool
+    ) -> None:
+        super().__init__(n, m, order, weighted)
+        self.joint_limits = joint_limits
+        self._free_names = [f"qdd[{i}]" for i in range(n)]
+        self._contact_names = [*self._free_names, "f"]
+
+    def dims(self, contact: bool) -> Dims:
+        rows = {
+            "force": 1 if contact else 0,
+            "motion": self.m - 1 if contact else self.m,
+            "posture": self.n,
+        }
+        n_var = self.n + (1 if contact else 0)
+        return Dims(n_var, self.level_rows(rows), 1 if contact else 0, self.n)
+
+    @staticmethod
+    def _bias_torque(state: RobotState, ref: Reference) -> np.ndarray:
+        return state.h - state.J.T @ ref.compensation
+
+    def build(
+        self, state: RobotState, ref: Reference, bounds: Bounds, weights: dict[str, float]
+    ) -> Problem:
+        n = self.n
+        contact = ref.normal is not None
+        n_var = n + (1 if contact else 0)
+        J, M = state.J, state.M
+        L_t = np.linalg.cholesky(M).T  # L_Mᵀ
+        qdd0 = ref.posture
+        levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+        def pad(a: np.ndarray) -> np.ndarray:
+            return np.hstack((a, np.zeros((a.shape[0], 1)))) if contact else a
+
+        Tt = ref.T.T
+        levels["motion"] = (pad(Tt @ J), Tt @ (ref.a_p - state.dJv))
+        if self.weighted:
+            JMi = J @ state.M_inv
+            J_bar = JMi.T @ np.linalg.inv(JMi @ J.T)  # M⁻¹ Jᵀ Λ
+            P = L_t @ (np.eye(n) - J_bar @ J)
+            levels["posture"] = (pad(P), P @ qdd0)
+        else:
+            levels["posture"] = (pad(L_t), L_t @ qdd0)
+        tau_b = self._bias_torque(state, ref)
+        if contact:
+            a_f = np.zeros((1, n_var))
+            a_f[0, n] = 1.0
+            levels["force"] = (a_f, np.array([ref.f_star]))
+            E = np.hstack((ref.nu @ J, [0.0]))[None, :]
+            e = np.array([-ref.nu @ state.dJv])
+            C = np.hstack((M, -(J.T @ ref.nu)[:, None]))
+        else:
+            E = np.zeros((0, n_var))
+            e = np.zeros(0)
+            C = M
+        lb = np.full(n_var, -np.inf)
+        ub = np.full(n_var, np.inf)
+        if self.joint_limits:
+            lb[:n] = bounds.qdd_lo
+            ub[:n] = bounds.qdd_hi
+        if contact:
+            lb[n] = 0.0
+            ub[n] = np.inf if bounds.max_force is None else bounds.max_force
+        return Problem(
+            levels=self.ordered(levels, weights),
+            E=E,
+            e=e,
+            C=C,
+            l=bounds.tau_lo - tau_b,
+            u=bounds.tau_hi - tau_b,
+            lb=lb,
+            ub=ub,
+            ineq_names=[f"tau[{i}]" for i in range(n)],
+            bound_names=self._contact_names if contact else self._free_names,
+        )
+
+    def torque(self, x: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
+        tau = state.M @ x[: self.n] + self._bias_torque(state, ref)
+        if ref.normal is not None:
+            tau -= state.J.T @ (ref.nu * x[self.n])
+        return tau
+
+    def point(self, tau: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
+        f = ref.f_star if ref.normal is not None else None
+        rhs = tau - self._bias_torque(state, ref)
+        if f is not None:
+            rhs = rhs + state.J.T @ (ref.nu * f)
+        qdd = state.M_inv @ rhs
+        return qdd if f is None else np.append(qdd, f)
+
+    def contact_force(self, x: np.ndarray, state: RobotState, ref: Reference) -> float:
+        return float(x[self.n]) if ref.normal is not None else 0.0
+
+    def evaluate(
+        self, x: np.ndarray, state: RobotState, ref: Reference, bounds: Bounds
+    ) -> Evaluation:
+        values = [self.torque(x, state, ref)]
+        lo = [bounds.tau_lo]
+        hi = [bounds.tau_hi]
+        lo_names = list(bounds.tau_lo_names)
+        hi_names = list(bounds.tau_hi_names)
+        if ref.normal is not None:
+            values.append(x[self.n : self.n + 1])
+            lo.append(np.array([0.0]))
+            hi.append(np.array([np.inf if bounds.max_force is None else bounds.max_force]))
+            lo_names.append("f_n>=0")
+            hi_names.append("f_max")
+        if self.joint_limits:
+            values.append(x[: self.n])
+            lo.append(bounds.qdd_lo)
+            hi.append(bounds.qdd_hi)
+            lo_names.extend(bounds.qdd_lo_names or [])
+            hi_names.extend(bounds.qdd_hi_names or [])
+        return Evaluation(
+            np.concatenate(values), np.concatenate(lo), np.concatenate(hi), lo_names, hi_names
+        )

@@ -1,0 +1,129 @@
+"""QP-K: the kinematic law's QP in the torque τ ∈ ℝⁿ (DESIGN §3).
+
+With W = (J Jᵀ)⁻¹ J, the wrench that τ produces is F(τ) = W (τ − h). Levels:
+
+- force   νᵀ F(τ) = νᵀ F_cmd = −f*                    (1 row, contact only)
+- motion  Tᵀ F(τ) = Tᵀ F_cmd                          (m − 1 rows; m in free mode)
+- posture Zᵀ (τ − h − τ_post) = 0                     (n − m rows; Z Zᵀ = N_K)
+
+T is an orthonormal basis of range(S_p) and Z one of null(J), so each level has full row rank and
+‖Tᵀ r‖ = ‖S_p r‖, ‖Zᵀ r‖ = ‖N_K r‖. Their common solution is law K. Hard: τ bounds (torque and
+torque-rate limits), 0 ≤ −νᵀ F(τ) ≤ f_max in contact, and optionally joint position/velocity
+limits through q̈ = M⁻¹ (τ − h + Jᵀ F_c).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hqp_hybrid.formulation.base import Bounds, Dims, Evaluation, Formulation
+from hqp_hybrid.laws import Reference
+from hqp_hybrid.qp import Problem
+from hqp_hybrid.state import RobotState
+
+
+def null_space_basis(J: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of null(J) as columns, n × (n − m) (J m×n of full row rank)."""
+    m = J.shape[0]
+    q, _ = np.linalg.qr(J.T, mode="complete")
+    return q[:, m:]
+
+
+class QPK(Formulation):
+    """QP-K (variable τ)."""
+
+    law = "K"
+
+    def __init__(
+        self, n: int, m: int, order: tuple[str, ...], weighted: bool, joint_limits: bool
+    ) -> None:
+        super().__init__(n, m, order, weighted)
+        self.joint_limits = joint_limits
+        self._names_tau = [f"tau[{i}]" for i in range(n)]
+
+    def dims(self, contact: bool) -> Dims:
+        rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
+        rows["posture"] = self.n - self.m
+        n_ineq = (1 if contact else 0) + (self.n if self.joint_limits else 0)
+        return Dims(self.n, self.level_rows(rows), 0, n_ineq)
+
+    def _wrench_map(self, state: RobotState) -> np.ndarray:
+        return np.linalg.solve(state.J @ state.J.T, state.J)
+
+    def build(
+        self, state: RobotState, ref: Reference, bounds: Bounds, weights: dict[str, float]
+    ) -> Problem:
+        W = self._wrench_map(state)
+        Wh = W @ state.h
+        F_cmd = ref.S_p @ ref.w_p - ref.f_star * ref.nu - ref.compensation
+        levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        rows_c: list[np.ndarray] = []
+        lo: list[np.ndarray] = []
+        hi: list[np.ndarray] = []
+        names: list[str] = []
+        if ref.normal is not None:
+            a_n = ref.nu @ W
+            levels["force"] = (a_n[None, :], np.array([ref.nu @ Wh - ref.f_star]))
+            rows_c.append(a_n[None, :])
+            f_max = np.inf if bounds.max_force is None else bounds.max_force
+            lo.append(np.array([ref.nu @ Wh - f_max]))
+            hi.append(np.array([ref.nu @ Wh]))
+            names.append("contact_force")
+        Tt = ref.T.T
+        levels["motion"] = (Tt @ W, Tt @ (Wh + F_cmd))
+        if self.n > self.m:
+            Z = null_space_basis(state.J)
+            levels["posture"] = (Z.T, Z.T @ (state.h + ref.posture))
+        if self.joint_limits:
+            offset = state.M_inv @ (state.h - state.J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
+            rows_c.append(state.M_inv)
+            lo.append(bounds.qdd_lo + offset)
+            hi.append(bounds.qdd_hi + offset)
+            names.extend(f"qdd[{i}]" for i in range(self.n))
+        n_in = sum(r.shape[0] for r in rows_c)
+        C = np.vstack(rows_c) if rows_c else np.zeros((0, self.n))
+        return Problem(
+            levels=self.ordered(levels, weights),
+            E=np.zeros((0, self.n)),
+            e=np.zeros(0),
+            C=C,
+            l=np.concatenate(lo) if n_in else np.zeros(0),
+            u=np.concatenate(hi) if n_in else np.zeros(0),
+            lb=bounds.tau_lo,
+            ub=bounds.tau_hi,
+            ineq_names=names,
+            bound_names=self._names_tau,
+        )
+
+    def torque(self, x: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
+        return x.copy()
+
+    def point(self, tau: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
+        return tau.copy()
+
+    def contact_force(self, x: np.ndarray, state: RobotState, ref: Reference) -> float:
+        return float(-ref.nu @ (self._wrench_map(state) @ (x - state.h)))
+
+    def evaluate(
+        self, x: np.ndarray, state: RobotState, ref: Reference, bounds: Bounds
+    ) -> Evaluation:
+        values = [x]
+        lo = [bounds.tau_lo]
+        hi = [bounds.tau_hi]
+        lo_names = list(bounds.tau_lo_names)
+        hi_names = list(bounds.tau_hi_names)
+        if ref.normal is not None:
+            values.append(np.array([self.contact_force(x, state, ref)]))
+            lo.append(np.array([0.0]))
+            hi.append(np.array([np.inf if bounds.max_force is None else bounds.max_force]))
+            lo_names.append("f_n>=0")
+            hi_names.append("f_max")
+        if self.joint_limits:
+            values.append(state.M_inv @ (x - state.h + state.J.T @ ref.F_c))
+            lo.append(bounds.qdd_lo)
+            hi.append(bounds.qdd_hi)
+            lo_names.extend(bounds.qdd_lo_names or [])
+            hi_names.extend(bounds.qdd_hi_names or [])
+        return Evaluation(
+            np.concatenate(values), np.concatenate(lo), np.concatenate(hi), lo_names, hi_names
+        )

@@ -1,0 +1,314 @@
+"""HybridController behaviour: limits, priorities, the unilateral force, hysteresis, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hqp_hybrid as hh
+from hqp_hybrid.qp import HierarchicalSolver, Problem
+
+TABLE = hh.Plane(point=(0.0, 0.0, 0.0), normal=(0, 0, 1))
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return hh.Robot.load("panda")
+
+
+def table_at_tool(robot):
+    """A table through the tool tip at home, so f_n is along +z."""
+    x = robot.tool_pose(robot.q_home).translation
+    return hh.Plane(point=x, normal=(0, 0, 1)), x
+
+
+def pressing_tick(robot, x, force=10.0, f_n=10.0, dx=(0.0, 0.0, 0.0), v=None):
+    v = np.zeros(robot.nv) if v is None else v
+    wrench = np.array([0.0, 0.0, f_n, 0.0, 0.0, 0.0])
+    target = hh.Target(position=x + np.asarray(dx), force=force)
+    return robot.q_home.copy(), v, wrench, target
+
+
+# ---------------------------------------------------------------- torque limits and priorities
+@pytest.mark.parametrize("law", ["K", "D"])
+@pytest.mark.parametrize("priorities", ["strict", "weighted"])
+def test_tight_limits_are_never_exceeded(panda, law, priorities):
+    surface, x = table_at_tool(panda)
+    limits = 0.25 * panda.effort_limit
+    gains = hh.Gains(kp=3000, kd=100, kf=1, kq=10, dq=4)
+    ctrl = hh.HybridController(
+        panda, surface, gains, law=law, priorities=priorities, torque_limits=limits
+    )
+    rng = np.random.default_rng(0)
+    bound_seen = False
+    for _ in range(60):
+        q, v, wrench, target = pressing_tick(panda, x, dx=rng.normal(scale=0.05, size=3))
+        v = rng.normal(scale=0.5, size=7)
+        cmd = ctrl.step(q + rng.normal(scale=0.1, size=7), v, wrench, target)
+        assert cmd.fault in (None, "force_level")
+        assert np.all(np.abs(cmd.tau) <= limits + 1e-9)
+        bound_seen |= any(a.startswith("tau_") for a in cmd.active)
+    assert bound_seen, "the test should make the torque limits bind"
+
+
+def lexicographic_reference(problem: Problem, k: int, fixed: list[np.ndarray]) -> float:
+    """Level k's optimal residual given the levels above at their values, solved with quadprog
+    or ProxQP (the cascade under test runs DAQP)."""
+    import qpsolvers
+
+    n = problem.C.shape[1]
+    A_eq = [problem.E] + [problem.levels[j].A for j in range(k)]
+    b_eq = [problem.e] + fixed
+    lvl = problem.levels[k]
+    H = lvl.A.T @ lvl.A
+    H += 1e-10 * max(1.0, np.abs(H).max()) * np.eye(n)
+    g = -lvl.A.T @ lvl.b
+    G = [problem.C, -problem.C, np.eye(n), -np.eye(n)]
+    h = [problem.u, -problem.l, problem.ub, -problem.lb]
+    G = np.vstack(G)
+    h = np.concatenate(h)
+    finite = np.isfinite(h)
+    problem_k = qpsolvers.Problem(H, g, G[finite], h[finite], np.vstack(A_eq), np.concatenate(b_eq))
+    x = qpsolvers.solve_problem(problem_k, solver="quadprog").x
+    if x is None:  # quadprog gives up on some ill-conditioned posture levels: ProxQP then
+        x = qpsolvers.solve_problem(problem_k, solver="proxqp", eps_abs=1e-10, eps_rel=0.0).x
+    assert x is not None
+    return float(np.linalg.norm(lvl.A @ x - lvl.b))
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_cascade_is_lexicographically_optimal(panda, law):
+    surface, x = table_at_tool(panda)
+    limits = 0.3 * panda.effort_limit
+    gains = hh.Gains(kp=3000, kd=100, kf=1, kq=10, dq=4)
+    ctrl = hh.HybridController(panda, surface, gains, law=law, torque_limits=limits)
+    rng = np.random.default_rng(1)
+    checked = 0
+    for _ in range(40):
+        q, v, wrench, target = pressing_tick(panda, x, dx=rng.normal(scale=0.05, size=3))
+        cmd = ctrl.step(q, rng.normal(scale=0.5, size=7), wrench, target)
+        problem = ctrl.last_problem
+        if cmd.status != "qp" or problem is None:
+            continue
+        sol = ctrl.last_solution
+        fixed = []
+        for k, level in enumerate(problem.levels):
+            best = lexicographic_reference(problem, k, fixed)
+            ours = float(np.linalg.norm(level.A @ sol - level.b))
+            assert ours <= best + 1e-6 * (1 + np.linalg.norm(level.b)), (level.name, ours, best)
+            fixed.append(level.A @ sol)
+        checked += 1
+    assert checked >= 10
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_force_is_kept_before_motion(panda, law):
+    """Limits that cannot carry both: the default order keeps the force and degrades the motion;
+    putting motion first degrades the force instead."""
+    surface, x = table_at_tool(panda)
+    limits = 0.3 * panda.effort_limit
+    gains = hh.Gains(kp=5000, kd=100, kf=1, kq=10, dq=4)
+    tick = pressing_tick(panda, x, dx=(0.08, 0.05, 0.0))
+    ctrl = hh.HybridController(
+        panda, surface, gains, law=law, torque_limits=limits, force_fallback=False
+    )
+    cmd = ctrl.step(*tick)
+    assert cmd.mode == "contact"
+    assert "motion" in cmd.degraded and "force" not in cmd.degraded
+    assert cmd.f_cmd == pytest.approx(cmd.f_star, abs=1e-6)
+    assert any(a.startswith("tau_") for a in cmd.active)
+    swapped = hh.HybridController(
+        panda,
+        surface,
+        gains,
+        law=law,
+        torque_limits=limits,
+        force_fallback=False,
+        order=("motion", "force", "posture"),
+    )
+    cmd2 = swapped.step(*tick)
+    assert "force" in cmd2.degraded
+    assert abs(cmd2.f_cmd - cmd2.f_star) > 1e-3
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_unilateral_force_binds_when_the_loop_asks_to_pull(panda, law):
+    surface, x = table_at_tool(panda)
+    gains = hh.Gains(kp=200, kd=40, kf=5)
+    ctrl = hh.HybridController(panda, surface, gains, law=law)
+    cf = hh.HybridController(panda, surface, gains, law=law, solver="closed-form")
+    tick = pressing_tick(panda, x, force=2.0, f_n=30.0)  # f* = 2 + 5 (2 − 30) < 0
+    ref = cf.step(*tick)
+    assert ref.f_star < 0 and ref.f_cmd < 0  # the textbook law would pull on the surface
+    cmd = ctrl.step(*tick)
+    assert "f_n>=0" in cmd.active
+    assert cmd.f_cmd == pytest.approx(0.0, abs=1e-7)
+    assert cmd.fault == "force_level" or "force" in cmd.degraded
+
+
+def test_max_force_is_a_hard_bound(panda):
+    surface, x = table_at_tool(panda)
+    ctrl = hh.HybridController(panda, surface, hh.Gains(kf=1), law="D", max_force=12.0)
+    cmd = ctrl.step(*pressing_tick(panda, x, force=10.0, f_n=2.0))  # f* = 18 N
+    assert cmd.f_star == pytest.approx(18.0)
+    assert "f_max" in cmd.active and cmd.f_cmd == pytest.approx(12.0, abs=1e-7)
+
+
+def test_torque_rate_limit(panda):
+    surface, x = table_at_tool(panda)
+    ctrl = hh.HybridController(
+        panda, surface, law="D", torque_rate_limit=100.0, force_fallback=False
+    )
+    first = ctrl.step(*pressing_tick(panda, x, f_n=0.0))
+    second = ctrl.step(*pressing_tick(panda, x, f_n=10.0, force=20.0))
+    assert np.all(np.abs(second.tau - first.tau) <= 100.0 * 1e-3 + 1e-9)
+    assert any(a.startswith("tau_rate") for a in second.active)
+
+
+# ---------------------------------------------------------------- contact hysteresis
+def test_contact_hysteresis(panda):
+    surface, x = table_at_tool(panda)
+    ctrl = hh.HybridController(panda, surface, contact_threshold=2.0)
+    modes = []
+    for f_n in [0.0, 1.5, 2.0, 2.1, 1.5, 1.01, 0.99, 1.5, 2.5]:
+        modes.append(ctrl.step(*pressing_tick(panda, x, f_n=f_n)).mode)
+    assert modes == [
+        "free",
+        "free",
+        "free",
+        "contact",
+        "contact",
+        "contact",
+        "free",
+        "free",
+        "contact",
+    ]
+
+
+def test_free_mode_controls_position_in_every_direction(panda):
+    """In free mode the target's normal component is tracked too (S_p = I, no force term)."""
+    surface, x = table_at_tool(panda)
+    cf = hh.HybridController(panda, surface, law="K", solver="closed-form")
+    up = cf.step(*pressing_tick(panda, x, f_n=0.0, dx=(0, 0, 0.01)))
+    down = cf.step(*pressing_tick(panda, x, f_n=0.0, dx=(0, 0, -0.01)))
+    assert up.mode == "free" and up.f_star == 0.0
+    assert not np.allclose(up.tau, down.tau)
+
+
+# ---------------------------------------------------------------- bad input (DESIGN §5)
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(law="X"), "law must be one of"),
+        (dict(task="wrench"), "task must be one of"),
+        (dict(solver="magic"), "solver must be"),
+        (dict(priorities="some"), "priorities must be"),
+        (dict(torque_limits=np.ones(3)), r"torque_limits must have shape \(7,\)"),
+        (dict(torque_limits=-np.ones(7)), "torque_limits must be positive"),
+        (dict(max_force=-1.0), "max_force must be a positive"),
+        (dict(contact_threshold=0.0), "contact_threshold must be a positive"),
+        (dict(q_posture=np.zeros(6)), r"q_posture must have shape \(7,\)"),
+        (dict(order=("force", "motion")), "order must be a permutation"),
+        (dict(backend="nope"), "backend"),
+    ],
+)
+def test_bad_construction(panda, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        hh.HybridController(panda, TABLE, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(kp=-1), "gains.kp must be finite and >= 0"),
+        (dict(kd=np.nan), "gains.kd must be finite"),
+        (dict(ct=1.5), r"gains.ct must lie in \[0, 1\]"),
+    ],
+)
+def test_bad_gains(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        hh.Gains(**kwargs)
+
+
+def test_bad_robot_inputs(panda):
+    with pytest.raises(ValueError, match="name 'nao' is not a known robot"):
+        hh.Robot.load("nao")
+    with pytest.raises(ValueError, match="tool_frame 'nowhere'"):
+        hh.Robot(panda.model, "nowhere")
+    with pytest.raises(ValueError, match="locked_joints"):
+        hh.Robot.from_urdf(panda.urdf_path, tool_frame="panda_hand", locked_joints=("elbow",))
+
+
+def test_bad_step_shapes(panda):
+    surface, x = table_at_tool(panda)
+    ctrl = hh.HybridController(panda, surface)
+    q, v, wrench, target = pressing_tick(panda, x)
+    with pytest.raises(ValueError, match=r"q must have shape \(7,\)"):
+        ctrl.step(q[:6], v, wrench, target)
+    with pytest.raises(ValueError, match=r"wrench must have shape \(3,\) or \(6,\)"):
+        ctrl.step(q, v, wrench[:4], target)
+    with pytest.raises(ValueError, match="target.force must be >= 0"):
+        ctrl.step(q, v, wrench, hh.Target(position=x, force=-1.0))
+    pose = hh.HybridController(panda, surface, task="pose")
+    with pytest.raises(ValueError, match="target.rotation is required"):
+        pose.step(q, v, wrench, target)
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+@pytest.mark.parametrize("which", ["q", "v", "wrench", "target"])
+def test_nonfinite_input_gives_the_safe_command(panda, law, which):
+    surface, x = table_at_tool(panda)
+    limits = 0.5 * panda.effort_limit
+    ctrl = hh.HybridController(panda, surface, hh.Gains(), law=law, torque_limits=limits)
+    q, v, wrench, target = pressing_tick(panda, x)
+    v = np.full(7, 0.2)
+    ctrl.step(q, v, wrench, target)  # a good tick first: now in contact
+    if which == "q":
+        q = q.copy()
+        q[2] = np.nan
+    elif which == "v":
+        v = v.copy()
+        v[1] = np.inf
+    elif which == "wrench":
+        wrench = wrench.copy()
+        wrench[2] = np.nan
+    else:
+        target = hh.Target(position=x + np.array([np.nan, 0, 0]), force=10.0)
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.fault == f"nonfinite_{which}"
+    assert cmd.status == "safe"
+    assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= limits)
+    # gravity compensation plus inertia-scaled joint damping, from pinocchio directly
+    import pinocchio as pin
+
+    data = panda.model.createData()
+    g = pin.computeGeneralizedGravity(panda.model, data, panda.q_home)
+    M = pin.crba(panda.model, data, panda.q_home)
+    v_ok = np.where(np.isfinite(v), v, 0.0)
+    assert np.allclose(cmd.tau, np.clip(g - 10.0 * M @ v_ok, -limits, limits), atol=1e-9)
+    # a NaN wrench is never read as zero: that would push with (1 + k_f) f_d
+    good_target = hh.Target(position=x, force=10.0)
+    push = ctrl.step(panda.q_home, v_ok, np.zeros(6), good_target)
+    assert not np.allclose(push.tau, cmd.tau)
+
+
+def test_solver_failure_is_flagged_and_safe(panda, monkeypatch):
+    surface, x = table_at_tool(panda)
+    limits = 0.3 * panda.effort_limit
+    gains = hh.Gains(kp=5000, kd=100, kf=1)
+    ctrl = hh.HybridController(panda, surface, gains, law="D", torque_limits=limits)
+
+    original = HierarchicalSolver.solve
+
+    def broken(self, problem):
+        result = original(self, problem)
+        return (
+            type(result)(**{**result._asdict(), "ok": False, "status": "failed", "x": None})
+            if hasattr(result, "_asdict")
+            else result
+        )
+
+    monkeypatch.setattr(HierarchicalSolver, "solve", broken)
+    cmd = ctrl.step(*pressing_tick(panda, x, dx=(0.08, 0.05, 0.0)))
+    assert cmd.fault == "solver_failure"
+    assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= limits)
