@@ -128,7 +128,7 @@ def main() -> None:
 
     print(f"Panda, pose task, {args.ticks} states × {args.repeat} passes, per step():")
     print(
-        f"| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |"
+        "| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |"
     )
     print("|---|---|---:|---:|---:|---|")
     for label, backend, med, p99, ratio, status in rows:
