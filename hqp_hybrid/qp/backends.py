@@ -21,8 +21,13 @@ Measured quirks this module works around (daqp 0.11, proxsuite 0.8):
   flag −5, so ``needs_pd`` is true). ``Model.update`` silently ignores arrays whose shape
   differs from the setup, so a change of d triggers a new ``setup``.
 - ProxQP: ``eps_abs`` is absolute (default 1e-5); we set ``eps_abs = eps`` and
-  ``eps_rel = 0`` on a problem scaled to ‖H‖ ≈ 1. Its QP object has fixed dimensions, so
-  the problem is zero-padded to (n, m); padded variables get a unit Hessian.
+  ``eps_rel = 0`` on a problem scaled to ‖H‖ ≈ 1. It stops on primal and dual residuals
+  only unless ``check_duality_gap`` is set: it then returned "solved" with multipliers on
+  inactive rows (duality gap 1e-6) and levels ~1e-5 relative off their optimum; we set
+  it. Even then its x is only eps-accurate (error ≈ eps · cond(H)), hence the polish
+  step of :func:`hqp_hybrid.qp.cascade.polish_level`. Its QP object has fixed
+  dimensions, so the problem is zero-padded to (n, m); padded variables get a unit
+  Hessian.
 """
 
 from __future__ import annotations
@@ -196,6 +201,11 @@ class ProxqpBackend(QPBackend):
         st = qp.settings
         st.eps_abs = eps
         st.eps_rel = 0.0
+        # without this ProxQP stops on primal/dual residuals alone and returned
+        # multipliers on inactive rows (duality gap 1e-6, x off by ~1e-5 relative)
+        st.check_duality_gap = True
+        st.eps_duality_gap_abs = eps
+        st.eps_duality_gap_rel = 0.0
         st.max_iter = max_iter
         st.max_iter_in = max_iter
         st.verbose = False

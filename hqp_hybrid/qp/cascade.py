@@ -62,10 +62,11 @@ class CascadeSettings:
             H ≻ 0, or always when ``regularize_all``).
         refine_iter: Maximum proximal refinement solves per level (0 disables).
         refine_tol: Refinement stops when the predicted remaining bias is below
-            refine_tol · (1 + ‖z‖∞). Each solve contracts the bias by ρ ≈ ε/σ², and the
-            step it took, δ = ‖Δz‖∞, is the bias it removed, so the bias left is about
-            δ·ρ ≈ δ²/‖z‖: stop when (δ / (1 + ‖z‖∞))² ≤ refine_tol (one solve at
-            ε = 1e-9 for levels of condition number below ~20, two up to ~700).
+            refine_tol · (1 + ‖z‖∞). Each solve contracts the bias by ρ = ε/(σ² + ε)
+            (σ the smallest nonzero singular value of the scaled A Z; the observed ratio
+            of successive steps when it is larger, e.g. with active rows), and leaves
+            about δ ρ / (1 − ρ) of it, δ = ‖Δz‖∞ the last step. At ε = 1e-9 one solve
+            suffices up to cond(A Z) ≈ 3000 ... and ~6 at 5000.
         rank_tol: Singular values below rank_tol · σ_max count as zero (null spaces) and
             rows of G0 Z shorter than rank_tol · ‖G0 row‖ are constant (dropped).
         mu_tol: A row is pinned when |multiplier| > mu_tol · max(1, ‖g‖∞).
@@ -78,7 +79,7 @@ class CascadeSettings:
     """
 
     regularization: float = 1e-9
-    refine_iter: int = 3
+    refine_iter: int = 10
     refine_tol: float = 1e-13
     rank_tol: float = 1e-10
     mu_tol: float = 1e-8
@@ -221,16 +222,9 @@ def solve_level(
     if out.status != "solved" or out.z is None:
         return LevelOutcome(out.status, iterations)
     z, duals = out.z, out.duals
-    if eps > 0.0 and not polish:
-        for _ in range(settings.refine_iter):
-            ref = backend.resolve(g - eps * z)
-            iterations += ref.iterations
-            if ref.status != "solved" or ref.z is None:
-                break  # keep the regularised (biased but feasible) solution
-            step = float(np.abs(ref.z - z).max()) / (1.0 + float(np.abs(ref.z).max()))
-            z, duals = ref.z, ref.duals
-            if step * step <= settings.refine_tol:
-                break
+    if eps > 0.0 and not polish and settings.refine_iter > 0:
+        z, duals, extra = _refine(backend, AZ * np.sqrt(inv_s), g, z, duals, eps, settings)
+        iterations += extra
     if polish:
         z = polish_level(H_exact, g, G, lo, hi, z, duals)
     if not np.isfinite(z.sum()):
@@ -242,6 +236,42 @@ def solve_level(
     if reduce_after:
         _shrink(red, AZ * np.sqrt(inv_s), G, g, duals, dead, settings)
     return LevelOutcome("solved", iterations)
+
+
+def _refine(
+    backend: QPBackend,
+    AZn: FloatArray,
+    g: FloatArray,
+    z: FloatArray,
+    duals: FloatArray | None,
+    eps: float,
+    settings: CascadeSettings,
+) -> tuple[FloatArray, FloatArray | None, int]:
+    """Proximal refinement: z ← argmin of the level + ε/2 ‖z − z_prev‖², until converged.
+
+    Every solve keeps H = H₀ + ε I and shifts g by −ε z_prev, so a backend that keeps its
+    factorisation and active set (DAQP) solves it in one iteration.
+    """
+    S = lapack.dgesvd(AZn, compute_uv=0)[1]
+    nonzero = S[S > settings.rank_tol * max(float(S[0]), _TINY)] if S.size else S
+    sig2 = float(nonzero[-1]) ** 2 if nonzero.size else 1.0
+    rho_prior = eps / (sig2 + eps)
+    iterations = 0
+    prev = 0.0
+    for _ in range(settings.refine_iter):
+        ref = backend.resolve(g - eps * z)
+        iterations += ref.iterations
+        if ref.status != "solved" or ref.z is None:
+            break  # keep the last (biased but feasible) solution
+        step = float(np.abs(ref.z - z).max())
+        z, duals = ref.z, ref.duals
+        rho = max(rho_prior, step / prev if prev > 0.0 else 0.0)
+        if rho >= 1.0:
+            break  # not contracting (active set changing): stop, z is feasible
+        if step * rho / (1.0 - rho) <= settings.refine_tol * (1.0 + float(np.abs(z).max())):
+            break
+        prev = step
+    return z, duals, iterations
 
 
 def polish_level(
@@ -256,24 +286,34 @@ def polish_level(
 ) -> FloatArray:
     """Exact solution for the backend's active set, if it is optimal; else ``z``.
 
-    With W the rows holding a nonzero multiplier and c their bound (upper if the
-    multiplier is positive), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in
+    With W the rows holding a non-negligible multiplier and c their limit (the one
+    nearer to G z), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in
     the least-squares sense (minimum norm if H is singular) and keep the result only if
     every row is within ``tol`` of feasibility and ``y`` has the multipliers' signs.
     With nothing active this is the exact (minimum-norm) unconstrained minimiser.
     """
     d = H.shape[0]
-    active = np.zeros(G.shape[0], dtype=bool) if duals is None else duals != 0.0
+    if duals is None:
+        active = np.zeros(G.shape[0], dtype=bool)
+        upper = active
+    else:
+        # side: the limit nearer to G z (a tiny multiplier of the wrong sign must not
+        # select an infinite limit); rows with a negligible multiplier are left free
+        Gz = G @ z
+        with np.errstate(invalid="ignore"):
+            upper = np.abs(hi - Gz) <= np.abs(Gz - lo)
+        limit = np.where(upper, hi, lo)
+        thr = 1e-12 * max(1.0, float(np.abs(g).max()))
+        active = (np.abs(duals) > thr) & np.isfinite(limit)
     na = int(active.sum())
     if na:
-        assert duals is not None
         W = G[active]
-        upper = duals[active] > 0.0
+        upper = upper[active]
         K = np.zeros((d + na, d + na))
         K[:d, :d] = H
         K[:d, d:] = W.T
         K[d:, :d] = W
-        rhs = np.concatenate([-g, np.where(upper, hi[active], lo[active])])
+        rhs = np.concatenate([-g, limit[active]])
         sol = np.linalg.lstsq(K, rhs, rcond=1e-13)[0]
         zp, y = sol[:d], sol[d:]
         if np.any(np.where(upper, y < -tol, y > tol)):

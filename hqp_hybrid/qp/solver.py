@@ -76,7 +76,7 @@ class HierarchicalSolver:
         eps: float = 1e-9,
         *,
         regularization: float = 1e-9,
-        refine_iter: int = 3,
+        refine_iter: int = 10,
         feas_tol: float = 1e-6,
         active_tol: float = 1e-9,
         warm_start: bool = True,
