@@ -10,7 +10,7 @@ from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.contact import ContactMonitor
 from hqp_hybrid.formulation import FORMULATIONS, Bounds, Formulation
 from hqp_hybrid.formulation.base import LEVELS
-from hqp_hybrid.laws import LAWS, Reference, make_reference
+from hqp_hybrid.laws import LAWS, Reference, ReferenceBuilder
 from hqp_hybrid.output import Command
 from hqp_hybrid.qp import HierarchicalSolver, Problem
 from hqp_hybrid.robot import Robot
@@ -166,6 +166,7 @@ class HybridController:
         self.backend = backend
 
         self._states = StateComputer(robot, m)
+        self._refs = ReferenceBuilder(gains, m, self.q_posture)
         self._law = LAWS[law]
         self.formulation: Formulation = FORMULATIONS[law](
             n, m, order, priorities == "weighted", self.joint_limits
@@ -223,11 +224,11 @@ class HybridController:
             raise ValueError(f"wrench must have shape (3,) or (6,), got {wrench.shape}")
         if not isinstance(target, Target):
             raise ValueError(f"target must be an hqp_hybrid.Target, got {type(target).__name__}")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             return self._safe(v, "nonfinite_q")
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             return self._safe(v, "nonfinite_v", self._states.compute(q, np.zeros(self.n)))
-        if not np.all(np.isfinite(wrench)):
+        if not np.isfinite(wrench).all():
             return self._safe(v, "nonfinite_wrench", self._states.compute(q, v))
         tgt = self._check_target(target)
         if tgt is None:
@@ -245,40 +246,28 @@ class HybridController:
             return self._safe(v, "singular", state)
         f_n = float(normal @ F_c[:3])
         in_contact = self.contact.update(f_n)
-        ref = make_reference(
-            state,
-            target,
-            self.gains,
-            normal if in_contact else None,
-            F_c,
-            f_n,
-            self.q_posture,
-            rotation,
-        )
+        ref = self._refs.build(state, target, normal if in_contact else None, F_c, f_n, rotation)
         try:
             tau_cf = self._law(state, ref).tau
         except np.linalg.LinAlgError:
             return self._safe(v, "singular", state)
-        if not np.all(np.isfinite(tau_cf)):
+        if not np.isfinite(tau_cf).all():
             return self._safe(v, "singular", state)
         bounds = self._bounds(state)
         if self.solver_name == "closed-form":
+            lo_hit = tau_cf < bounds.tau_lo
+            hi_hit = tau_cf > bounds.tau_hi
+            if not (lo_hit.any() or hi_hit.any()):
+                return self._finish(tau_cf, ref, "closed_form", (), (), None, 0, ref.f_star)
             tau = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
             clipped = tuple(
-                [bounds.tau_lo_names[i] for i in np.flatnonzero(tau_cf < bounds.tau_lo)]
-                + [bounds.tau_hi_names[i] for i in np.flatnonzero(tau_cf > bounds.tau_hi)]
+                [bounds.tau_lo_names[i] for i in np.flatnonzero(lo_hit)]
+                + [bounds.tau_hi_names[i] for i in np.flatnonzero(hi_hit)]
             )
             x = self.formulation.point(tau, state, ref)
-            return self._finish(
-                tau,
-                ref,
-                "clipped" if clipped else "closed_form",
-                clipped,
-                (self._present_levels(ref) if clipped else ()),
-                None,
-                0,
-                self.formulation.contact_force(x, state, ref) if in_contact else 0.0,
-            )
+            f_cmd = self.formulation.contact_force(x, state, ref) if in_contact else 0.0
+            levels = self._present_levels(ref)
+            return self._finish(tau, ref, "clipped", clipped, levels, None, 0, f_cmd)
         return self._solve_qp(state, ref, bounds, tau_cf)
 
     # ------------------------------------------------------------------ internals
@@ -300,7 +289,7 @@ class HybridController:
             rotation = _vector(target.rotation, (3, 3), "target.rotation")
             arrays.append(rotation)
         force = float(target.force)
-        if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(force):
+        if not all(np.isfinite(a).all() for a in arrays) or not np.isfinite(force):
             return None
         if force < 0:
             raise ValueError(f"target.force must be >= 0 (N), got {force}")

@@ -35,8 +35,7 @@ class Reference:
     Attributes:
         normal: Outward unit normal ν (3,) in contact mode, None in free mode.
         nu: ν padded to m (zeros in free mode).
-        T: Orthonormal basis of range(S_p) (m × (m−1) in contact, I in free), S_p = T Tᵀ.
-        S_p: Motion selection projector (m×m).
+        S_p: Motion selection projector I − ν νᵀ (m×m; I in free mode).
         error, error_rate: e = x_d − x and ė = ẋ_d − ẋ (rotation rows: log3(R_d Rᵀ), ω_d − ω).
         w_p: K_p e + K_d ė, law K's motion wrench before selection (N, N·m).
         a_p: ẍ_d + K_p e + K_d ė, law D's reference acceleration (m/s², rad/s²).
@@ -44,12 +43,11 @@ class Reference:
         F_c: Measured wrench on the tool, first m components (N, N·m).
         f_n: Measured normal force ν·F_c[:3] (N), for the surface normal at the tool.
         posture: τ_post = q̈₀ = k_q (q₀ − q) − d_q q̇ (n,).
-        ct: Tangential compensation gain c_t.
+        compensation: c_t S_p F_c, the measured tangential force the laws cancel (m,).
     """
 
     normal: np.ndarray | None
     nu: np.ndarray
-    T: np.ndarray
     S_p: np.ndarray
     error: np.ndarray
     error_rate: np.ndarray
@@ -59,12 +57,80 @@ class Reference:
     F_c: np.ndarray
     f_n: float
     posture: np.ndarray
-    ct: float
+    compensation: np.ndarray
 
     @property
-    def compensation(self) -> np.ndarray:
-        """c_t S_p F_c, the measured tangential force the laws cancel (m,)."""
-        return self.ct * (self.S_p @ self.F_c)
+    def T(self) -> np.ndarray:
+        """Orthonormal basis of range(S_p), m × (m − 1) in contact (I in free), S_p = T Tᵀ."""
+        m = self.nu.shape[0]
+        return tangent_basis(self.normal, m)
+
+
+class ReferenceBuilder:
+    """Builds each tick's :class:`Reference`; the gain vectors are made once."""
+
+    def __init__(self, gains: Gains, m: int, q_posture: np.ndarray) -> None:
+        self.gains = gains
+        self.m = m
+        self.q_posture = q_posture
+        self.kp = np.array([gains.kp] * 3 + [gains.kr] * (m - 3))
+        self.kd = np.array([gains.kd] * 3 + [gains.kw] * (m - 3))
+        self._eye = np.eye(m)
+        self._zeros = np.zeros(m)
+
+    def build(
+        self,
+        state: RobotState,
+        target: Target,
+        normal: np.ndarray | None,
+        wrench: np.ndarray,
+        f_n: float,
+        target_rotation: np.ndarray | None = None,
+    ) -> Reference:
+        """Errors, a_p, f* and the posture reference for one tick.
+
+        ``normal`` is ν in contact mode and None in free mode; ``wrench`` is F_c (m entries).
+        """
+        gains, m = self.gains, self.m
+        e = np.empty(m)
+        edot = np.empty(m)
+        e[:3] = target.position - state.position
+        edot[:3] = -state.twist[:3]
+        if target.velocity is not None:
+            edot[:3] += target.velocity
+        if m == 6:
+            e[3:] = pin.log3(target_rotation @ state.rotation.T)
+            edot[3:] = -state.twist[3:]
+            if target.angular_velocity is not None:
+                edot[3:] += target.angular_velocity
+        w_p = self.kp * e + self.kd * edot
+        a_p = w_p.copy()
+        if target.acceleration is not None:
+            a_p[:3] += target.acceleration
+        if normal is None:
+            nu = self._zeros
+            S_p = self._eye
+            f_star = 0.0
+        else:
+            nu = padded_normal(normal, m)
+            S_p = self._eye - np.outer(nu, nu)
+            f_d = float(target.force)
+            f_star = f_d + gains.kf * (f_d - f_n) + gains.dn * float(normal @ state.twist[:3])
+        posture = gains.kq * (self.q_posture - state.q) - gains.dq * state.v
+        return Reference(
+            normal=normal,
+            nu=nu,
+            S_p=S_p,
+            error=e,
+            error_rate=edot,
+            w_p=w_p,
+            a_p=a_p,
+            f_star=f_star,
+            F_c=wrench,
+            f_n=f_n,
+            posture=posture,
+            compensation=gains.ct * (S_p @ wrench),
+        )
 
 
 def make_reference(
@@ -77,57 +143,9 @@ def make_reference(
     q_posture: np.ndarray,
     target_rotation: np.ndarray | None = None,
 ) -> Reference:
-    """Errors, a_p, f* and the posture reference for one tick.
-
-    ``normal`` is ν in contact mode and None in free mode; ``wrench`` is F_c with m entries.
-    """
-    m = state.J.shape[0]
-    x_d = target.position
-    xd_d = target.velocity
-    xdd_d = target.acceleration
-    e = np.empty(m)
-    edot = np.empty(m)
-    e[:3] = x_d - state.position
-    edot[:3] = (0.0 if xd_d is None else xd_d) - state.twist[:3]
-    kp = np.full(m, gains.kp)
-    kd = np.full(m, gains.kd)
-    a_ff = np.zeros(m)
-    if xdd_d is not None:
-        a_ff[:3] = xdd_d
-    if m == 6:
-        e[3:] = pin.log3(target_rotation @ state.rotation.T)
-        w_d = target.angular_velocity
-        edot[3:] = (0.0 if w_d is None else w_d) - state.twist[3:]
-        kp[3:] = gains.kr
-        kd[3:] = gains.kw
-    w_p = kp * e + kd * edot
-    if normal is None:
-        nu = np.zeros(m)
-        T = np.eye(m)
-        S_p = np.eye(m)
-        f_star = 0.0
-    else:
-        nu = padded_normal(normal, m)
-        T = tangent_basis(normal, m)
-        S_p = T @ T.T
-        f_d = float(target.force)
-        f_star = f_d + gains.kf * (f_d - f_n) + gains.dn * float(normal @ state.twist[:3])
-    posture = gains.kq * (q_posture - state.q) - gains.dq * state.v
-    return Reference(
-        normal=normal,
-        nu=nu,
-        T=T,
-        S_p=S_p,
-        error=e,
-        error_rate=edot,
-        w_p=w_p,
-        a_p=a_ff + w_p,
-        f_star=f_star,
-        F_c=wrench,
-        f_n=f_n,
-        posture=posture,
-        ct=gains.ct,
-    )
+    """One-off :meth:`ReferenceBuilder.build` (tests, scripts); the controller keeps a builder."""
+    builder = ReferenceBuilder(gains, state.J.shape[0], q_posture)
+    return builder.build(state, target, normal, wrench, f_n, target_rotation)
 
 
 @dataclass
@@ -139,24 +157,28 @@ class LawOutput:
 
 
 def law_k(state: RobotState, ref: Reference) -> LawOutput:
-    """Law K: τ = h + Jᵀ F_cmd + N_K τ_post (DESIGN §2)."""
+    """Law K: τ = h + Jᵀ F_cmd + N_K τ_post (DESIGN §2).
+
+    Computed as h + Jᵀ (F_cmd − (J Jᵀ)⁻¹ J τ_post) + τ_post, the same expression expanded.
+    """
     J = state.J
     F_cmd = ref.S_p @ ref.w_p - ref.f_star * ref.nu - ref.compensation
-    W = np.linalg.solve(J @ J.T, J)  # (J Jᵀ)⁻¹ J
-    null_k = np.eye(J.shape[1]) - J.T @ W
-    tau = state.h + J.T @ F_cmd + null_k @ ref.posture
+    post = ref.posture
+    tau = state.h + J.T @ (F_cmd - np.linalg.solve(J @ J.T, J @ post)) + post
     return LawOutput(tau=tau, wrench=F_cmd)
 
 
 def law_d(state: RobotState, ref: Reference) -> LawOutput:
-    """Law D: τ = h + Jᵀ F_dyn + N_Dᵀ M q̈₀ (DESIGN §2)."""
+    """Law D: τ = h + Jᵀ F_dyn + N_Dᵀ M q̈₀ (DESIGN §2).
+
+    Computed as h + Jᵀ (F_dyn − Λ J q̈₀) + M q̈₀, the same expression expanded
+    (Jᵀ Λ J M⁻¹ M q̈₀ = Jᵀ Λ J q̈₀).
+    """
     J = state.J
-    JMi = J @ state.M_inv
-    Lam = np.linalg.inv(JMi @ J.T)
-    Lam = 0.5 * (Lam + Lam.T)
+    Lam = np.linalg.inv(J @ state.M_inv @ J.T)
+    post = ref.posture
     F_dyn = Lam @ (ref.S_p @ ref.a_p - state.dJv) - ref.f_star * ref.nu - ref.compensation
-    null_dT = np.eye(J.shape[1]) - J.T @ Lam @ JMi
-    tau = state.h + J.T @ F_dyn + null_dT @ (state.M @ ref.posture)
+    tau = state.h + J.T @ (F_dyn - Lam @ (J @ post)) + state.M @ post
     return LawOutput(tau=tau, wrench=F_dyn)
 
 

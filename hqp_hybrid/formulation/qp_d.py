@@ -113,12 +113,15 @@ class QPD(Formulation):
         return tau
 
     def point(self, tau: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
-        f = ref.f_star if ref.normal is not None else None
+        """(q̈, f) that ``tau`` produces against the rigid surface of the model: the dynamics and
+        the contact row give f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν)."""
         rhs = tau - self._bias_torque(state, ref)
-        if f is not None:
-            rhs = rhs + state.J.T @ (ref.nu * f)
-        qdd = state.M_inv @ rhs
-        return qdd if f is None else np.append(qdd, f)
+        if ref.normal is None:
+            return state.M_inv @ rhs
+        j_nu = state.J.T @ ref.nu
+        Mi_j = state.M_inv @ j_nu
+        f = -(ref.nu @ state.dJv + Mi_j @ rhs) / (j_nu @ Mi_j)
+        return np.append(state.M_inv @ (rhs + j_nu * f), f)
 
     def contact_force(self, x: np.ndarray, state: RobotState, ref: Reference) -> float:
         return float(x[self.n]) if ref.normal is not None else 0.0
