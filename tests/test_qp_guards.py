@@ -162,14 +162,21 @@ def test_iteration_cap_is_respected_and_reported(backend):
     b = 10.0 * (-1.0) ** np.arange(n)  # every bound binds: many active-set changes
     prob = Problem(levels=[Level("t", A, b)], lb=-np.ones(n), ub=np.ones(n))
     capped = HierarchicalSolver(n, [n], backend=backend, max_iter=2).solve(prob)
-    assert capped.status == "max_iter" and capped.levels_solved == 0
-    # (the feasibility projection that follows is capped as well)
+    # at most: the level QP and the feasibility projection that follows, each capped
     assert capped.iterations <= 2 * 2
-    if capped.ok:  # degraded but feasible: the projection onto the box
-        assert np.all(np.abs(capped.x) <= 1.0 + 1e-9)
+    if capped.status == "solved":
+        # only ProxQP: its capped iterate was certified optimal by the KKT polish
+        assert backend == "proxqp"
+        assert np.allclose(capped.x, np.sign(b), atol=1e-9)
+    else:
+        assert capped.status == "max_iter" and capped.levels_solved == 0
+        if capped.ok:  # degraded but feasible: the projection onto the box
+            assert np.all(np.abs(capped.x) <= 1.0 + 1e-9)
     full = HierarchicalSolver(n, [n], backend=backend).solve(prob)
     assert full.ok and full.iterations > 2
     assert np.allclose(full.x, np.sign(b), atol=1e-8)
+    if backend == "daqp":
+        assert capped.status == "max_iter"
 
 
 def test_wrong_shapes_raise_value_error_naming_the_argument():

@@ -75,7 +75,11 @@ class CascadeSettings:
         regularize_all: Add ε I for every backend (not only those that need it).
         polish: Polish every level (``None``: the backend's default, on for ProxQP):
             re-solve the KKT system of the backend's active set exactly, keep it only
-            if it is primal feasible and its multipliers have the right signs.
+            if it is primal feasible and its multipliers have the right signs. A
+            polished iterate that passes these KKT checks is accepted even when the
+            backend stopped at its iteration cap.
+        fallback_tries: Retries of a failed level QP with ε multiplied by 1e3 each time
+            (backends that need ε > 0).
     """
 
     regularization: float = 1e-9
@@ -86,6 +90,7 @@ class CascadeSettings:
     feas_tol: float = 1e-6
     regularize_all: bool = False
     polish: bool | None = None
+    fallback_tries: int = 2
 
 
 class LevelOutcome(NamedTuple):
@@ -212,21 +217,35 @@ def solve_level(
     g *= inv_s
     eps = settings.regularization if (backend.needs_pd or settings.regularize_all) else 0.0
     polish = backend.polish_default if settings.polish is None else settings.polish
-    H_exact = H.copy() if polish else H
-    if eps > 0.0:
-        H.flat[:: d + 1] += eps
     G, lo, hi, dead = _reduced_rows(red, hard, settings)
     z0 = None if warm_x is None else red.Z.T @ (warm_x - red.x)
-    out = backend.solve(H, g, G, lo, hi, z0)
-    iterations = out.iterations
-    if out.status != "solved" or out.z is None:
+    iterations = 0
+    # DAQP occasionally (≈1 level QP in 1000 on random data) declares a feasible level
+    # infeasible, or cycles, when ε I leaves H with condition number ~1/ε = 1e9; a
+    # larger ε (each retry ×1e3) always cured it in our measurements
+    for attempt in range(1 + (settings.fallback_tries if eps > 0.0 else 0)):
+        eps_k = eps * 1e3**attempt
+        Hk = H
+        if eps_k > 0.0:
+            Hk = H.copy()
+            Hk.flat[:: d + 1] += eps_k
+        out = backend.solve(Hk, g, G, lo, hi, z0)
+        iterations += out.iterations
+        if out.z is not None and (out.status == "solved" or (
+                polish and out.status == "max_iter")):
+            break
+        if out.status == "max_iter":
+            return LevelOutcome(out.status, iterations)  # a larger ε would not help
+    else:
         return LevelOutcome(out.status, iterations)
     z, duals = out.z, out.duals
-    if eps > 0.0 and not polish and settings.refine_iter > 0:
-        z, duals, extra = _refine(backend, AZ * np.sqrt(inv_s), g, z, duals, eps, settings)
+    if eps_k > 0.0 and not polish and settings.refine_iter > 0:
+        z, duals, extra = _refine(backend, AZ * np.sqrt(inv_s), g, z, duals, eps_k, settings)
         iterations += extra
     if polish:
-        z = polish_level(H_exact, g, G, lo, hi, z, duals)
+        z, certified = polish_level(H, g, G, lo, hi, z, duals)
+        if out.status != "solved" and not certified:
+            return LevelOutcome(out.status, iterations)
     if not np.isfinite(z.sum()):
         return LevelOutcome("failed", iterations)
     # the hard rows are checked by the caller on the final x (and walked back from there
@@ -283,19 +302,27 @@ def polish_level(
     z: FloatArray,
     duals: FloatArray | None,
     tol: float = 1e-9,
-) -> FloatArray:
+) -> tuple[FloatArray, bool]:
     """Exact solution for the backend's active set, if it is optimal; else ``z``.
 
     With W the rows holding a non-negligible multiplier and c their limit (the one
-    nearer to G z), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in
-    the least-squares sense (minimum norm if H is singular) and keep the result only if
-    every row is within ``tol`` of feasibility and ``y`` has the multipliers' signs.
+    nearer to G z), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in the
+    least-squares sense (minimum norm if H is singular); rows whose y comes out with the
+    wrong sign (weakly active rows, whose multiplier the backend only knew to its
+    tolerance) are released and the system solved again, at most three times. The
+    result is kept only if it certifies optimality: the system is solved (residual ≤
+    tol), every row is within tol of feasibility and y has the right signs (≥ 0 at
+    upper, ≤ 0 at lower limits).
     With nothing active this is the exact (minimum-norm) unconstrained minimiser.
+
+    Returns:
+        (z, certified): the polished z and True, or the input z and False.
     """
     d = H.shape[0]
     if duals is None:
         active = np.zeros(G.shape[0], dtype=bool)
         upper = active
+        limit = hi
     else:
         # side: the limit nearer to G z (a tiny multiplier of the wrong sign must not
         # select an infinite limit); rows with a negligible multiplier are left free
@@ -305,28 +332,36 @@ def polish_level(
         limit = np.where(upper, hi, lo)
         thr = 1e-12 * max(1.0, float(np.abs(g).max()))
         active = (np.abs(duals) > thr) & np.isfinite(limit)
-    na = int(active.sum())
-    if na:
+    for _ in range(3):  # drop rows whose multiplier comes out of the wrong sign, re-solve
+        na = int(active.sum())
+        if not na:
+            zp = np.linalg.lstsq(H, -g, rcond=1e-13)[0]
+            residual = H @ zp + g
+            break
         W = G[active]
-        upper = upper[active]
+        up = upper[active]
         K = np.zeros((d + na, d + na))
         K[:d, :d] = H
         K[:d, d:] = W.T
         K[d:, :d] = W
         rhs = np.concatenate([-g, limit[active]])
         sol = np.linalg.lstsq(K, rhs, rcond=1e-13)[0]
+        residual = K @ sol - rhs
         zp, y = sol[:d], sol[d:]
-        if np.any(np.where(upper, y < -tol, y > tol)):
-            return z
+        wrong = np.where(up, y < -tol, y > tol)
+        if not wrong.any():
+            break
+        active[np.flatnonzero(active)[wrong]] = False
     else:
-        zp = np.linalg.lstsq(H, -g, rcond=1e-13)[0]
+        return z, False
+    if not np.isfinite(zp).all() or float(np.abs(residual).max()) > tol * (
+            1.0 + float(np.abs(g).max())):
+        return z, False
     Gz = G @ zp
     with np.errstate(invalid="ignore"):
         ok = bool(np.all(Gz <= hi + tol * (1.0 + np.abs(hi)))
                   and np.all(Gz >= lo - tol * (1.0 + np.abs(lo))))
-    if not (ok and np.isfinite(zp).all()):
-        return z
-    return zp
+    return (zp, True) if ok else (z, False)
 
 
 def _shrink(

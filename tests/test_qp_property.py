@@ -1,0 +1,129 @@
+"""Property tests on random problems (hypothesis draws the sizes and a seed; numpy the data).
+
+Whatever the data: ``solve`` never raises for numbers, an ``ok`` answer is finite and
+within every hard constraint, strict level 1 is at least as good as the weighted one,
+and the DAQP and ProxQP cascades agree on every level's residual.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hqp_hybrid.qp import HierarchicalSolver, Level, Problem
+
+SETTINGS = settings(max_examples=60, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def problems(draw):
+    n = draw(st.integers(2, 9))
+    rows = draw(st.lists(st.integers(0, n + 1), min_size=1, max_size=3))
+    k = draw(st.integers(0, min(2, n - 1)))
+    p = draw(st.integers(0, 4))
+    seed = draw(st.integers(0, 2**32 - 1))
+    style = draw(st.sampled_from(["plain", "scaled", "degenerate"]))
+    rng = np.random.default_rng(seed)
+    x_feas = rng.normal(size=n)  # a point inside every hard constraint
+    levels = []
+    for i, r in enumerate(rows):
+        A = rng.normal(size=(r, n))
+        if style == "scaled":
+            A *= 10.0 ** rng.uniform(-3, 3)
+        if style == "degenerate" and r >= 2:
+            A[-1] = A[0]  # a repeated row
+        b = A @ x_feas + 3.0 * rng.normal(size=r)
+        levels.append(Level(f"L{i}", A, b, float(rng.uniform(0.1, 10.0))))
+    E = rng.normal(size=(k, n))
+    e = E @ x_feas
+    C = rng.normal(size=(p, n))
+    slack = rng.uniform(0.05, 1.0, size=(2, p))  # an interior: ProxQP fails on slivers
+    l = C @ x_feas - slack[0]  # noqa: E741
+    u = C @ x_feas + slack[1]
+    l[rng.random(p) < 0.3] = -np.inf
+    u[rng.random(p) < 0.3] = np.inf
+    lb = x_feas - rng.uniform(0.05, 1.0, n)
+    ub = x_feas + rng.uniform(0.05, 1.0, n)
+    lb[rng.random(n) < 0.3] = -np.inf
+    prob = Problem(levels=levels, E=E, e=e, C=C, l=l, u=u, lb=lb, ub=ub)
+    return n, rows, k, p, prob
+
+
+def feasible(x: np.ndarray, prob: Problem, tol: float = 1e-6) -> bool:
+    v = np.concatenate([prob.C @ x, x])
+    lo = np.concatenate([prob.l, prob.lb])
+    hi = np.concatenate([prob.u, prob.ub])
+    ok_rows = np.all(np.maximum(lo - v, v - hi) <= tol * (1.0 + np.abs(v)))
+    eq = np.abs(prob.E @ x - prob.e) <= tol * (1.0 + np.abs(prob.e)
+                                               + np.abs(prob.E).sum(axis=1) * np.abs(x).max())
+    return bool(ok_rows and np.all(eq))
+
+
+@SETTINGS
+@given(problems())
+def test_ok_answers_are_finite_and_feasible_and_backends_agree(case):
+    n, rows, k, p, prob = case
+    results = {}
+    for backend in ("daqp", "proxqp"):
+        for mode in ("strict", "weighted"):
+            res = HierarchicalSolver(n, rows, n_eq=k, n_ineq=p, mode=mode,
+                                     backend=backend).solve(prob)
+            results[backend, mode] = res
+            assert res.status in ("solved", "infeasible", "max_iter", "failed")
+            if res.ok:
+                assert np.isfinite(res.x).all()
+                assert feasible(res.x, prob)
+            else:
+                assert res.x is None
+    # the data has a feasible point, and nothing is hard to solve: expect success
+    for key, res in results.items():
+        assert res.ok and res.status == "solved", key
+    for backend in ("daqp", "proxqp"):
+        strict, weighted = results[backend, "strict"], results[backend, "weighted"]
+        # the weighted x is feasible, so it cannot beat the strict cascade at level 1
+        assert strict.level_residuals[0] <= weighted.level_residuals[0] + 1e-6 * (
+            1.0 + weighted.level_residuals[0])
+    # strict: every level is scaled on its own, so residuals agree level by level
+    a = np.array(results["daqp", "strict"].level_residuals)
+    b = np.array(results["proxqp", "strict"].level_residuals)
+    assert np.all(np.abs(a - b) <= 1e-5 * (1.0 + np.abs(a))), ("strict", a, b)
+    # weighted: one QP whose Hessian mixes scales up to 1e12 apart here, so compare the
+    # objective Σ w ½ r², to ProxQP's tolerance, which is relative to the largest scale
+    # s = max diag(Σ w AᵀA) (its x is only eps-accurate on such conditioning)
+    w = np.array([lev.weight for lev in prob.levels])
+    costs = [0.5 * float(w @ np.square(results[bk, "weighted"].level_residuals))
+             for bk in ("daqp", "proxqp")]
+    scale = max(lev.weight * float(np.max(np.sum(lev.A**2, axis=0), initial=0.0))
+                for lev in prob.levels)
+    assert abs(costs[0] - costs[1]) <= 1e-6 * (1.0 + costs[0]) + 1e-7 * scale, (
+        "weighted", costs, scale)
+
+
+@SETTINGS
+@given(problems(), st.sampled_from(["A", "b", "C", "l", "lb", "e"]), st.integers(0, 10**6),
+       st.sampled_from([np.nan, np.inf, -np.inf]))
+def test_non_finite_data_is_bad_data_or_harmless(case, field, where, value):
+    n, rows, k, p, prob = case
+    kwargs = dict(levels=list(prob.levels), E=prob.E, e=prob.e, C=prob.C, l=prob.l, u=prob.u,
+                  lb=prob.lb, ub=prob.ub)
+    target = prob.levels[0].A if field == "A" else prob.levels[0].b if field == "b" else \
+        kwargs[field]
+    if target.size == 0:
+        return
+    arr = target.copy()
+    arr.flat[where % arr.size] = value
+    if field in ("A", "b"):
+        lev = prob.levels[0]
+        kwargs["levels"][0] = Level(lev.name, arr if field == "A" else lev.A,
+                                    arr if field == "b" else lev.b)
+    else:
+        kwargs[field] = arr
+    res = HierarchicalSolver(n, rows, n_eq=k, n_ineq=p).solve(Problem(**kwargs))
+    # ±inf is a valid lower limit only as −inf (l, lb); everything else is bad data
+    harmless = field in ("l", "lb") and value == -np.inf
+    if harmless:
+        assert res.status != "bad_data"
+    else:
+        assert res.status == "bad_data" and res.x is None
