@@ -218,3 +218,67 @@ def test_warm_started_solver_gives_the_cold_answer_on_a_trajectory(backend):
         rw, rc = warm.solve(prob), cold.solve(prob)
         assert rw.ok and rc.ok
         assert np.allclose(rw.level_residuals, rc.level_residuals, rtol=1e-7, atol=1e-9)
+
+
+def degenerate_case(rng, t, n=8):
+    """Tight boxes and rows that random targets push against: vertices with more active
+    rows than free directions, half of them with the controller's rank-deficient levels."""
+    levels = [(rng.normal(size=(r, n)), 3.0 * rng.normal(size=r))
+              for r in [(3, 3, 8), (1, 2, 5), (3, 5, 8)][t % 3]]
+    if t % 2:
+        J = rng.normal(size=(3, n))
+        nu = rng.normal(size=3)
+        nu /= np.linalg.norm(nu)
+        Sf = np.outer(nu, nu)
+        Sp = np.eye(3) - Sf
+        Nk = np.eye(n) - np.linalg.pinv(J) @ J
+        levels = [(Sf @ J, Sf @ (3.0 * rng.normal(size=3))),
+                  (Sp @ J, Sp @ (3.0 * rng.normal(size=3))), (Nk, Nk @ (3.0 * rng.normal(size=n)))]
+    C = rng.normal(size=(4, n))
+    hard = dict(C=C, l=np.full(4, -np.inf), u=rng.uniform(0.5, 3.0, 4),
+                lb=-rng.uniform(0.3, 2.0, n), ub=rng.uniform(0.3, 2.0, n))
+    return levels, hard
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_degenerate_vertices_are_solved_at_every_level(backend):
+    """Without pinning the rows with a positive multiplier (null-space of the active set),
+    quadprog/ProxQP declared 0.5 % of these lower levels infeasible (DAQP 2.4 % before
+    the ε fallback existed)."""
+    rng = np.random.default_rng(5)
+    failures = []
+    for t in range(300):
+        levels, hard = degenerate_case(rng, t)
+        dims = [A.shape[0] for A, _ in levels]
+        res = HierarchicalSolver(8, dims, n_ineq=4, backend=backend).solve(
+            problem_of(levels, **hard))
+        if not (res.ok and res.status == "solved"):
+            failures.append((t, res.status, res.levels_solved))
+    assert failures == []
+
+
+def test_daqp_spurious_infeasibility_is_retried_with_a_larger_epsilon():
+    """A feasible 4-variable problem (box only) whose second level DAQP (ε = 1e-9, H with
+    condition number 1e9) declares infeasible; the ×1e3 ε retry solves it exactly."""
+    from hqp_hybrid.qp import CascadeSettings
+
+    n = 4
+    rng = np.random.default_rng(304176867)
+    x_feas = rng.normal(size=n)
+    levels = []
+    for r in (2, 1):
+        A = rng.normal(size=(r, n))
+        levels.append((A, A @ x_feas + 3.0 * rng.normal(size=r)))
+        rng.uniform(0.1, 10.0)  # (the weight this data set was drawn with)
+    rng.uniform(0.0, 1.0, size=(2, 0))
+    lb = x_feas - rng.uniform(0.0, 1.0, n)
+    ub = x_feas + rng.uniform(0.0, 1.0, n)
+    prob = problem_of(levels, lb=lb, ub=ub)
+    no_retry = HierarchicalSolver(n, [2, 1], backend="daqp")
+    no_retry.settings = CascadeSettings(fallback_tries=0)
+    quirk = no_retry.solve(prob)
+    assert quirk.status == "infeasible" and quirk.levels_solved == 1  # the DAQP quirk
+    res = HierarchicalSolver(n, [2, 1], backend="daqp").solve(prob)
+    assert res.ok and res.status == "solved" and res.levels_solved == 2
+    ref = HierarchicalSolver(n, [2, 1], backend="qpsolvers:quadprog").solve(prob)
+    assert np.allclose(res.level_residuals, ref.level_residuals, rtol=1e-9, atol=1e-12)
