@@ -257,9 +257,10 @@ def test_degenerate_vertices_are_solved_at_every_level(backend):
     assert failures == []
 
 
-def test_daqp_spurious_infeasibility_is_retried_with_a_larger_epsilon():
-    """A feasible 4-variable problem (box only) whose second level DAQP (ε = 1e-9, H with
-    condition number 1e9) declares infeasible; the ×1e3 ε retry solves it exactly."""
+def test_daqp_spurious_infeasibility_is_avoided_and_retried():
+    """A feasible 4-variable problem (box only) whose second level DAQP declares
+    infeasible when its null directions get ε = 1e-9 (H condition number 1e9): the
+    null-space μ = 1e-6 avoids it, and so does the ×1e3 retry on its own."""
     from hqp_hybrid.qp import CascadeSettings
 
     n = 4
@@ -274,11 +275,16 @@ def test_daqp_spurious_infeasibility_is_retried_with_a_larger_epsilon():
     lb = x_feas - rng.uniform(0.0, 1.0, n)
     ub = x_feas + rng.uniform(0.0, 1.0, n)
     prob = problem_of(levels, lb=lb, ub=ub)
-    no_retry = HierarchicalSolver(n, [2, 1], backend="daqp")
-    no_retry.settings = CascadeSettings(fallback_tries=0)
-    quirk = no_retry.solve(prob)
-    assert quirk.status == "infeasible" and quirk.levels_solved == 1  # the DAQP quirk
-    res = HierarchicalSolver(n, [2, 1], backend="daqp").solve(prob)
-    assert res.ok and res.status == "solved" and res.levels_solved == 2
     ref = HierarchicalSolver(n, [2, 1], backend="qpsolvers:quadprog").solve(prob)
-    assert np.allclose(res.level_residuals, ref.level_residuals, rtol=1e-9, atol=1e-12)
+    for settings, quirk in [(CascadeSettings(null_regularization=1e-9, fallback_tries=0), True),
+                            (CascadeSettings(null_regularization=1e-9), False),
+                            (CascadeSettings(fallback_tries=0), False),
+                            (CascadeSettings(), False)]:
+        solver = HierarchicalSolver(n, [2, 1], backend="daqp")
+        solver.settings = settings
+        res = solver.solve(prob)
+        if quirk:
+            assert res.status == "infeasible" and res.levels_solved == 1  # the DAQP quirk
+        else:
+            assert res.ok and res.status == "solved" and res.levels_solved == 2
+            assert np.allclose(res.level_residuals, ref.level_residuals, rtol=1e-9, atol=1e-12)

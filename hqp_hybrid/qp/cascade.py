@@ -29,17 +29,26 @@ and rows scaled to unit norm. Properties this buys:
   declared 2.4 % of random lower-level QPs infeasible; with pinning 0.07 % (measured on
   3000 random 3-level problems, N = 8).
 
-Regularisation (backends that need H ≻ 0: DAQP, quadprog): ε I with ε = 1e-9 relative
-to ‖H‖ (``regularization``). Its bias, ε/(σ² + ε) per direction of singular value σ,
-is removed by proximal refinement: re-solve with g − ε z (same H and active set, DAQP
-reuses its factorisation) until z stops changing; the limit is the exact solution of
-the unregularised level (the minimum-norm one in directions no level determines).
-Measured on random hierarchies with no active inequality: error vs the null-space
-pseudo-inverse reference ≤ 3e-11 relative with refinement, up to 6e-7 without it.
+Regularisation (backends that need H ≻ 0: DAQP, quadprog). With A_k Z_k / √s = U Σ Vᵀ,
+H gets μ = 1e-6 on the level's null directions (the unconstrained optimum has no
+component there, so no bias) and ε = 1e-9 only on weak directions (σ² < 1e-6); H is then
+exact in every direction the level determines and has condition number ≤ 1e6. A plain
+ε I (condition number 1e9) made DAQP declare ~1 feasible level QP in 1000 infeasible or
+cycle; as a second line, a failed level is retried with the regularisation ×1e3, twice.
+When rows are active or weak directions exist, the remaining bias is removed by
+proximal refinement: re-solve with g − M z (same H and active set: DAQP reuses its
+factorisation, one iteration) until the step, extrapolated with the observed
+contraction, is below 1e-13 relative; the limit is the exact solution of the
+unregularised level (minimum-norm in directions no level determines). ProxQP takes the
+semidefinite H as is and is polished instead (:func:`polish_level`). Measured on random
+hierarchies with no active inequality: error vs the null-space pseudo-inverse reference
+≤ 1e-12 relative (3e-11 on ill-conditioned ones), up to 6e-7 with plain ε I and no
+refinement.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -47,7 +56,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from hqp_hybrid.qp.backends import QPBackend
-from hqp_hybrid.qp.guards import HardRows
+from hqp_hybrid.qp.guards import HardRows, constant
 from hqp_hybrid.qp.problem import FloatArray
 
 _TINY = float(np.finfo(float).tiny)
@@ -58,8 +67,10 @@ class CascadeSettings:
     """Numerical settings of the level reduction (defaults are the measured choices).
 
     Attributes:
-        regularization: ε of the ε I term, relative to ‖H‖ (only when the backend needs
-            H ≻ 0, or always when ``regularize_all``).
+        regularization: ε added on the level's weak directions (σ² < 1e3 ε), relative
+            to ‖H‖, when the backend needs H ≻ 0 (or always with ``regularize_all``).
+        null_regularization: μ added on the level's null directions (see
+            :func:`_regulariser`).
         refine_iter: Maximum proximal refinement solves per level (0 disables).
         refine_tol: Refinement stops when the predicted remaining bias is below
             refine_tol · (1 + ‖z‖∞). Each solve contracts the bias by ρ = ε/(σ² + ε)
@@ -83,6 +94,7 @@ class CascadeSettings:
     """
 
     regularization: float = 1e-9
+    null_regularization: float = 1e-6
     refine_iter: int = 10
     refine_tol: float = 1e-13
     rank_tol: float = 1e-10
@@ -116,6 +128,19 @@ class Reduction:
         self.feasible = False
 
 
+_IDENTITY: dict[int, FloatArray] = {}
+
+
+def _identity(n: int) -> FloatArray:
+    """A cached read-only identity (the cascade replaces Z, never writes into it)."""
+    eye = _IDENTITY.get(n)
+    if eye is None:
+        eye = np.eye(n)
+        eye.setflags(write=False)
+        _IDENTITY[n] = eye
+    return eye
+
+
 def _svd(M: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
     """Full SVD through LAPACK dgesvd (3 µs instead of numpy's 9 µs at these sizes)."""
     U, S, Vt, info = lapack.dgesvd(M)
@@ -134,7 +159,7 @@ def initial_reduction(
     Returns ``None`` when ``E x = e`` has no solution (residual above ``feas_tol``).
     """
     if E.shape[0] == 0:
-        return Reduction(np.zeros(n_var), np.eye(n_var), m)
+        return Reduction(constant((n_var,), 0.0), _identity(n_var), m)
     svd = _svd(E)
     if svd is None:
         return None
@@ -152,26 +177,24 @@ def _reduced_rows(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Rows of the level QP in z: (G, lo, hi, dead) with unit-norm live rows."""
     G = hard.G0 @ red.Z
-    v = hard.G0 @ red.x
-    lo = hard.lo0 - v
-    hi = hard.hi0 - v
+    limits = hard.limits - hard.G0 @ red.x  # (2, m): lower, upper
+    lo, hi = limits[0], limits[1]
     if red.feasible:
         np.minimum(lo, 0.0, out=lo)
         np.maximum(hi, 0.0, out=hi)
-    nr = np.sqrt(np.einsum("ij,ij->i", G, G))
-    dead = red.pinned | (nr <= settings.rank_tol * hard.row_norms)
+    nr = np.sqrt(np.add.reduce(G * G, axis=1))
+    dead = nr <= settings.rank_tol * hard.row_norms
+    dead |= red.pinned
     if dead.any():
         nr[dead] = 1.0
         G /= nr[:, None]
         G[dead] = 0.0
-        lo /= nr
-        hi /= nr
+        limits /= nr
         lo[dead] = -np.inf
         hi[dead] = np.inf
     else:
         G /= nr[:, None]
-        lo /= nr
-        hi /= nr
+        limits /= nr
     return G, lo, hi, dead
 
 
@@ -208,7 +231,7 @@ def solve_level(
     AZ = A @ red.Z
     H = AZ.T @ AZ
     s = float(H.diagonal().max())
-    if not s > settings.rank_tol**2 * float(np.einsum("ij,ij->", A, A)):
+    if not s > settings.rank_tol**2 * float(np.vdot(A, A)):
         # the level has no influence left on the free directions: nothing to optimise
         return LevelOutcome("skipped", 0)
     inv_s = 1.0 / s
@@ -217,78 +240,114 @@ def solve_level(
     g *= inv_s
     eps = settings.regularization if (backend.needs_pd or settings.regularize_all) else 0.0
     polish = backend.polish_default if settings.polish is None else settings.polish
+    AZn = AZ * np.sqrt(inv_s)
     G, lo, hi, dead = _reduced_rows(red, hard, settings)
     z0 = None if warm_x is None else red.Z.T @ (warm_x - red.x)
+    svd = _svd(AZn)
+    if svd is None:  # not expected with finite data
+        return LevelOutcome("failed", 0)
+    rank = _rank(svd[1], settings.rank_tol)
+    M, rho_prior = _regulariser(svd, rank, d, eps, settings) if eps > 0.0 else (None, 0.0)
     iterations = 0
-    # DAQP occasionally (≈1 level QP in 1000 on random data) declares a feasible level
-    # infeasible, or cycles, when ε I leaves H with condition number ~1/ε = 1e9; a
-    # larger ε (each retry ×1e3) always cured it in our measurements
-    for attempt in range(1 + (settings.fallback_tries if eps > 0.0 else 0)):
-        eps_k = eps * 1e3**attempt
-        Hk = H
-        if eps_k > 0.0:
-            Hk = H.copy()
-            Hk.flat[:: d + 1] += eps_k
-        out = backend.solve(Hk, g, G, lo, hi, z0)
+    # DAQP occasionally declared a feasible level infeasible, or cycled, when H had a
+    # condition number ~1e9 (ε I everywhere, before the null-space μ); a larger
+    # regularisation (each retry ×1e3) always cured it in our measurements
+    for attempt in range(1 + (settings.fallback_tries if M is not None else 0)):
+        Mk = None if M is None else M * 1e3**attempt
+        out = backend.solve(H if Mk is None else H + Mk, g, G, lo, hi, z0)
         iterations += out.iterations
         if out.z is not None and (out.status == "solved" or (
                 polish and out.status == "max_iter")):
             break
         if out.status == "max_iter":
-            return LevelOutcome(out.status, iterations)  # a larger ε would not help
+            return LevelOutcome(out.status, iterations)  # more regularisation won't help
     else:
         return LevelOutcome(out.status, iterations)
     z, duals = out.z, out.duals
-    if eps_k > 0.0 and not polish and settings.refine_iter > 0:
-        z, duals, extra = _refine(backend, AZ * np.sqrt(inv_s), g, z, duals, eps_k, settings)
+    if Mk is not None and not polish and settings.refine_iter > 0:
+        rho = rho_prior if attempt == 0 else min(1.0, rho_prior * 1e3)
+        z, duals, extra = _refine(backend, Mk, g, z, duals, rho, settings)
         iterations += extra
     if polish:
         z, certified = polish_level(H, g, G, lo, hi, z, duals)
         if out.status != "solved" and not certified:
             return LevelOutcome(out.status, iterations)
-    if not np.isfinite(z.sum()):
+    if not math.isfinite(z.sum()):
         return LevelOutcome("failed", iterations)
     # the hard rows are checked by the caller on the final x (and walked back from there
     # if needed), not here: one check per solve instead of one per level
     red.x = red.x + red.Z @ z
     red.feasible = True
     if reduce_after:
-        _shrink(red, AZ * np.sqrt(inv_s), G, g, duals, dead, settings)
+        _shrink(red, AZn, svd, rank, G, g, duals, dead, settings)
     return LevelOutcome("solved", iterations)
+
+
+def _regulariser(
+    svd: tuple[FloatArray, FloatArray, FloatArray], rank: int, d: int, eps: float,
+    settings: CascadeSettings,
+) -> tuple[FloatArray | None, float]:
+    """M = V diag(m) Vᵀ making H + M ≻ 0, and the bias contraction ρ it implies.
+
+    With A Z / √s = U Σ Vᵀ: m = μ (``null_regularization``) on the null directions of
+    the level (no bias there in the objective: the unconstrained optimum has no
+    component in them), m = ε on the weak directions σ² < 1e3 ε (bias ε/(σ² + ε),
+    removed by refinement), m = 0 on the others (no bias). So H + M has condition
+    number ≤ 1/μ = 1e6 instead of 1/ε = 1e9, and with no active row and no weak
+    direction the solve is exact at once. ``None`` when H ≻ 0 needs no help.
+    """
+    _, S, Vt = svd
+    weak = S[:rank] * S[:rank] < 1e3 * eps
+    if rank == d and not weak.any():
+        return None, 0.0
+    Vn = Vt[rank:]
+    M = settings.null_regularization * (Vn.T @ Vn)
+    rho = 0.0
+    if weak.any():
+        Vw = Vt[:rank][weak]
+        M += eps * (Vw.T @ Vw)
+        rho = float(eps / (float((S[:rank][weak] ** 2).min()) + eps))
+    return M, rho
 
 
 def _refine(
     backend: QPBackend,
-    AZn: FloatArray,
+    M: FloatArray,
     g: FloatArray,
     z: FloatArray,
     duals: FloatArray | None,
-    eps: float,
+    rho_prior: float,
     settings: CascadeSettings,
 ) -> tuple[FloatArray, FloatArray | None, int]:
-    """Proximal refinement: z ← argmin of the level + ε/2 ‖z − z_prev‖², until converged.
+    """Proximal refinement: z ← argmin of the level + ½ (z − z_prev)ᵀ M (z − z_prev).
 
-    Every solve keeps H = H₀ + ε I and shifts g by −ε z_prev, so a backend that keeps its
-    factorisation and active set (DAQP) solves it in one iteration.
+    Every solve keeps H + M and shifts g by −M z_prev, so a backend that keeps its
+    factorisation and active set (DAQP) solves it in one iteration. Nothing to do when
+    the solve was exact: no weak direction (ρ = 0) and no active row. Otherwise stop
+    when the step is negligible, or when the bias it predicts, step · ρ / (1 − ρ) with
+    ρ the larger of the prior and the observed ratio of successive steps, is.
     """
-    S = lapack.dgesvd(AZn, compute_uv=0)[1]
-    nonzero = S[S > settings.rank_tol * max(float(S[0]), _TINY)] if S.size else S
-    sig2 = float(nonzero[-1]) ** 2 if nonzero.size else 1.0
-    rho_prior = eps / (sig2 + eps)
+    active = duals is not None and bool(duals.any())
+    if rho_prior == 0.0 and not active:
+        return z, duals, 0
     iterations = 0
     prev = 0.0
     for _ in range(settings.refine_iter):
-        ref = backend.resolve(g - eps * z)
+        ref = backend.resolve(g - M @ z)
         iterations += ref.iterations
         if ref.status != "solved" or ref.z is None:
             break  # keep the last (biased but feasible) solution
         step = float(np.abs(ref.z - z).max())
         z, duals = ref.z, ref.duals
-        rho = max(rho_prior, step / prev if prev > 0.0 else 0.0)
-        if rho >= 1.0:
-            break  # not contracting (active set changing): stop, z is feasible
-        if step * rho / (1.0 - rho) <= settings.refine_tol * (1.0 + float(np.abs(z).max())):
+        tol = settings.refine_tol * (1.0 + float(np.abs(z).max()))
+        if step <= tol:
             break
+        if prev > 0.0 or not active:
+            rho = max(rho_prior, step / prev if prev > 0.0 else 0.0)
+            if rho >= 1.0:
+                break  # not contracting (active set changing): stop, z is feasible
+            if step * rho / (1.0 - rho) <= tol:
+                break
         prev = step
     return z, duals, iterations
 
@@ -367,25 +426,30 @@ def polish_level(
 def _shrink(
     red: Reduction,
     AZn: FloatArray,
+    svd: tuple[FloatArray, FloatArray, FloatArray],
+    rank: int,
     G: FloatArray,
     g: FloatArray,
     duals: FloatArray | None,
     dead: FloatArray,
     settings: CascadeSettings,
 ) -> None:
-    """Restrict Z to null([A Z; rows with a strictly positive multiplier])."""
-    rows = AZn
-    if duals is not None:
+    """Restrict Z to null([A Z; rows with a strictly positive multiplier]).
+
+    ``svd`` (and its ``rank``) is that of A Z / √s, reused when no row is pinned.
+    """
+    Vt = svd[2]
+    if duals is not None and duals.any():
         thr = settings.mu_tol * max(1.0, float(np.abs(g).max()))
         strong = (np.abs(duals) > thr) & ~dead
         if strong.any():
             red.pinned |= strong
-            rows = np.vstack([AZn, G[strong]])
-    svd = _svd(rows)
-    if svd is None:  # not expected with finite data; keep every direction free
-        return
-    _, S, Vt = svd
-    red.Z = red.Z @ Vt[_rank(S, settings.rank_tol):].T
+            svd2 = _svd(np.vstack([AZn, G[strong]]))
+            if svd2 is None:  # not expected with finite data; keep every direction free
+                return
+            Vt = svd2[2]
+            rank = _rank(svd2[1], settings.rank_tol)
+    red.Z = red.Z @ Vt[rank:].T
 
 
 def _feasibility(

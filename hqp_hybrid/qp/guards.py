@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,17 +30,18 @@ class HardRows:
 
     Attributes:
         G0: (p + N, N) rows: the p rows of C, then the identity (bounds).
-        lo0, hi0: (p + N,) lower / upper limits, ±inf allowed.
+        limits: (2, p + N) lower and upper limits, ±inf allowed.
+        lo0, hi0: Views of the two rows of ``limits``.
         row_norms: Euclidean norm of each row of G0 (≥ tiny).
     """
 
-    __slots__ = ("G0", "hi0", "lo0", "row_norms")
+    __slots__ = ("G0", "hi0", "limits", "lo0", "row_norms")
 
-    def __init__(self, G0: FloatArray, lo0: FloatArray, hi0: FloatArray,
-                 row_norms: FloatArray) -> None:
+    def __init__(self, G0: FloatArray, limits: FloatArray, row_norms: FloatArray) -> None:
         self.G0 = G0
-        self.lo0 = lo0
-        self.hi0 = hi0
+        self.limits = limits  # (2, m), rows: lower, upper
+        self.lo0 = limits[0]
+        self.hi0 = limits[1]
         self.row_norms = row_norms
 
     def violation(self, x: FloatArray) -> FloatArray:
@@ -102,11 +103,11 @@ def active_rows(
     return tuple(out)
 
 
-@dataclass(frozen=True, slots=True)
-class Checked:
+class Checked(NamedTuple):
     """A problem converted to float arrays of the solver's dimensions.
 
     ``bad`` is ``None`` for usable data, else a message naming the offending field.
+    Arrays may be the caller's own or shared read-only constants: never write to them.
     """
 
     A: tuple[FloatArray, ...]
@@ -122,11 +123,25 @@ class Checked:
     bad: str | None
 
 
+_CONSTANTS: dict[tuple[tuple[int, ...], float], FloatArray] = {}
+
+
+def constant(shape: tuple[int, ...], value: float) -> FloatArray:
+    """A cached read-only constant array (missing data), never written to."""
+    key = (shape, value)
+    arr = _CONSTANTS.get(key)
+    if arr is None:
+        arr = np.full(shape, value)
+        arr.setflags(write=False)
+        _CONSTANTS[key] = arr
+    return arr
+
+
 def _matrix(value: object, rows: int, n: int, what: object) -> FloatArray:
     if value is None:
         if rows:
             raise ValueError(f"{what} is None but the solver was built for {rows} rows")
-        return np.zeros((0, n))
+        return constant((0, n), 0.0)
     arr = np.asarray(value, dtype=float)
     if arr.shape != (rows, n):
         if arr.ndim == 1 and rows == 1 and arr.shape[0] == n:
@@ -142,7 +157,7 @@ def _vector(value: object, rows: int, what: object, fill: FloatArray | None = No
             return fill
         if rows:
             raise ValueError(f"{what} is None but the solver was built for {rows} rows")
-        return np.zeros(0)
+        return constant((0,), 0.0)
     arr = np.asarray(value, dtype=float)
     if arr.shape != (rows,):
         if arr.ndim == 0 and rows == 1:
@@ -161,20 +176,6 @@ class _Field:
 
     def __str__(self) -> str:
         return f"levels[{self.k}].{self.part} ({self.name!r})"
-
-
-_NO_FILL: dict[tuple[int, float], FloatArray] = {}
-
-
-def _fill(n: int, value: float) -> FloatArray:
-    """A cached read-only constant vector (missing bounds), never written to."""
-    key = (n, value)
-    arr = _NO_FILL.get(key)
-    if arr is None:
-        arr = np.full(n, value)
-        arr.setflags(write=False)
-        _NO_FILL[key] = arr
-    return arr
 
 
 def validate(
@@ -203,10 +204,10 @@ def validate(
     E = _matrix(problem.E, n_eq, n_var, "E")
     e = _vector(problem.e, n_eq, "e")
     C = _matrix(problem.C, n_ineq, n_var, "C")
-    l = _vector(problem.l, n_ineq, "l", _fill(n_ineq, -np.inf))  # noqa: E741
-    u = _vector(problem.u, n_ineq, "u", _fill(n_ineq, np.inf))
-    lb = _vector(problem.lb, n_var, "lb", _fill(n_var, -np.inf))
-    ub = _vector(problem.ub, n_var, "ub", _fill(n_var, np.inf))
+    l = _vector(problem.l, n_ineq, "l", constant((n_ineq,), -np.inf))  # noqa: E741
+    u = _vector(problem.u, n_ineq, "u", constant((n_ineq,), np.inf))
+    lb = _vector(problem.lb, n_var, "lb", constant((n_var,), -np.inf))
+    ub = _vector(problem.ub, n_var, "ub", constant((n_var,), np.inf))
     if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
         raise ValueError(f"ineq_names has {len(problem.ineq_names)} names, expected {n_ineq}")
     if problem.bound_names is not None and len(problem.bound_names) != n_var:

@@ -144,10 +144,14 @@ class HierarchicalSolver:
         G0, norms, p = self._G0, self._row_norms, self.n_ineq
         if p:
             G0[:p] = chk.C
-            norms[:p] = np.sqrt(np.einsum("ij,ij->i", chk.C, chk.C))
+            norms[:p] = np.sqrt(np.add.reduce(chk.C * chk.C, axis=1))
             np.maximum(norms[:p], 1e-300, out=norms[:p])
-        hard = HardRows(G0, np.concatenate([chk.l, chk.lb]), np.concatenate([chk.u, chk.ub]),
-                        norms)
+        limits = np.empty((2, G0.shape[0]))
+        limits[0, :p] = chk.l
+        limits[0, p:] = chk.lb
+        limits[1, :p] = chk.u
+        limits[1, p:] = chk.ub
+        hard = HardRows(G0, limits, norms)
         red = initial_reduction(chk.E, chk.e, self.n_var, G0.shape[0], self.settings)
         if red is None:
             return self._result(None, "infeasible", chk, 0, (), 0)
