@@ -27,7 +27,11 @@ def make_renderer(scene: Scene, width: int = 320, height: int = 240) -> mujoco.R
     Raises:
         RenderingUnavailable: no OpenGL context (the message says which backend was tried).
     """
-    model = scene.model
+    return make_renderer_for_model(scene.model, width, height)
+
+
+def make_renderer_for_model(model: mujoco.MjModel, width: int = 320, height: int = 240):
+    """An offscreen renderer for any MuJoCo model (see :func:`make_renderer`)."""
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
     try:

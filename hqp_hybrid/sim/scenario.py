@@ -3,9 +3,12 @@
 Phases of a run (target handed to the controller each 1 ms tick):
 
 1. ``settle``: hold the IK start pose, ``approach_height`` above the start point (free space).
-2. ``approach``: the target moves along −ν at ``approach_speed`` down to ``approach_depth``
-   *into* the surface, asking ``touchdown_force``; the controller's own hysteresis detects the
-   touchdown (f_n > contact_threshold). The phase ends on the first tick it reports ``contact``.
+2. ``approach``: the target moves along −ν at ``approach_speed`` until it is ``guard_distance``
+   above the surface, then creeps at ``touchdown_speed`` down to ``approach_depth`` *into* the
+   surface, asking ``touchdown_force``; the controller's own hysteresis detects the touchdown
+   (f_n > contact_threshold). The phase ends on the first tick it reports ``contact``. The
+   impact peak grows with the speed at touchdown (≈ v √(k m) on a contact of stiffness k and an
+   effective mass m), hence the slow last millimetres.
 3. ``ramp``: the desired force goes from ``touchdown_force`` to ``force`` in ``force_ramp`` s.
 4. ``slide``: the tangent path, mapped onto the tool-centre surface, with velocity and
    acceleration feed-forward (and rotation, angular velocity for ``task="pose"``).
@@ -66,8 +69,13 @@ class Scenario:
             count (default ``robot.effort_limit``).
         q_posture: The controller's posture: ``"initial"`` (default) the IK start configuration,
             an array, or None for the controller's own default.
+        posture_offset: Added to the posture target (rad, shape (nv,)), e.g. to move the elbow
+            in the null space; None for no offset.
         controller_options: Extra keyword arguments for the controller.
         approach_height, approach_speed, approach_depth: Guarded approach (m, m/s, m).
+        guard_distance, touchdown_speed: The last ``guard_distance`` (m) above the surface are
+            crossed at ``touchdown_speed`` (m/s); ``touchdown_speed=None`` keeps
+            ``approach_speed`` all the way.
         touchdown_force: Desired force during the approach (N), where the ramp starts.
         force_ramp: Duration of the force ramps up and down (s).
         settle_time: Free-space hold before the approach (s).
@@ -94,6 +102,7 @@ class Scenario:
     solver: str = "qp"
     priorities: str = "strict"
     q_posture: np.ndarray | str | None = "initial"
+    posture_offset: np.ndarray | None = None
     torque_limits: np.ndarray | None = None
     max_force: float | None = None
     contact_threshold: float = 1.0
@@ -101,6 +110,8 @@ class Scenario:
     approach_height: float = 0.02
     approach_speed: float = 0.02
     approach_depth: float = 0.005
+    guard_distance: float = 0.003
+    touchdown_speed: float | None = None
     touchdown_force: float | None = None
     force_ramp: float = 0.2
     settle_time: float = 0.3
@@ -118,12 +129,45 @@ class Scenario:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive number, got {value}")
-        for name in ("force", "friction", "approach_depth", "settle_time", "retreat_time"):
+        if self.touchdown_speed is not None and (
+            not np.isfinite(self.touchdown_speed) or self.touchdown_speed <= 0
+        ):
+            raise ValueError(
+                f"touchdown_speed must be a positive number or None, got {self.touchdown_speed}"
+            )
+        for name in (
+            "force",
+            "friction",
+            "approach_depth",
+            "guard_distance",
+            "settle_time",
+            "retreat_time",
+        ):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a number >= 0, got {value}")
         if self.task not in ("position", "pose"):
             raise ValueError(f"task must be 'position' or 'pose', got {self.task!r}")
+
+    def approach_profile(self) -> tuple[float, float, float]:
+        """(t₁, t₂, h₁): the approach target leaves ``approach_height`` at ``approach_speed``,
+        reaches the guard height h₁ at t₁ and creeps at ``touchdown_speed`` to ``−approach_depth``
+        at t₂ (s from the start of the phase)."""
+        slow = self.approach_speed if self.touchdown_speed is None else self.touchdown_speed
+        h1 = min(self.approach_height, self.guard_distance)
+        t1 = (self.approach_height - h1) / self.approach_speed
+        return t1, t1 + (h1 + self.approach_depth) / slow, h1
+
+    def approach_height_at(self, tau: float) -> tuple[float, float]:
+        """Height of the approach target above the surface (m) and its speed towards it (m/s),
+        ``tau`` s into the approach."""
+        t1, t2, h1 = self.approach_profile()
+        if tau < t1:
+            return self.approach_height - self.approach_speed * tau, self.approach_speed
+        if tau < t2:
+            slow = self.approach_speed if self.touchdown_speed is None else self.touchdown_speed
+            return h1 - slow * (tau - t1), slow
+        return -self.approach_depth, 0.0
 
     def load_robot(self) -> Robot:
         return self.robot if isinstance(self.robot, Robot) else Robot.load(self.robot)
@@ -435,6 +479,12 @@ def run(
                 f"q_posture must be 'initial', an array or None, got {scenario.q_posture!r}"
             )
         scenario = replace(scenario, q_posture=q0.copy())
+    if scenario.posture_offset is not None:
+        offset = np.asarray(scenario.posture_offset, dtype=float)
+        if offset.shape != (robot.nv,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f"posture_offset must be {robot.nv} finite numbers (rad)")
+        base = robot.q_home if scenario.q_posture is None else np.asarray(scenario.q_posture)
+        scenario = replace(scenario, q_posture=base + offset)
     controller = factory(robot, surface, scenario)
 
     dt = sim.dt
@@ -448,11 +498,11 @@ def run(
     f_touch = (
         scenario.contact_threshold if scenario.touchdown_force is None else scenario.touchdown_force
     )
-    travel = scenario.approach_height + scenario.approach_depth
-    approach_time = travel / scenario.approach_speed + scenario.touchdown_timeout
+    approach_end = scenario.approach_profile()[1]
+    approach_time = approach_end + scenario.touchdown_timeout
     nominal = (
         scenario.settle_time
-        + travel / scenario.approach_speed
+        + approach_end
         + 2 * scenario.force_ramp
         + scenario.duration
         + scenario.retreat_time
@@ -531,10 +581,9 @@ def run(
         if phase == _SETTLE:
             position, force = p0 + scenario.approach_height * nu0, 0.0
         elif phase == _APPROACH:
-            height = scenario.approach_height - scenario.approach_speed * tau_phase
-            if height > -scenario.approach_depth:
-                velocity = -scenario.approach_speed * nu0
-            position = p0 + max(height, -scenario.approach_depth) * nu0
+            height, speed = scenario.approach_height_at(tau_phase)
+            velocity = -speed * nu0
+            position = p0 + height * nu0
             force = f_touch
         elif phase == _RAMP:
             s = min(1.0, tau_phase / scenario.force_ramp)

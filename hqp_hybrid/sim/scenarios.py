@@ -1,0 +1,275 @@
+"""The example scenarios, by name: one place that the example scripts, the CLI
+(``hqp-hybrid run NAME``) and the tests build them from, with the targets each must meet.
+
+=====================  =========================================================================
+``panda_wipe``         Panda, 6-D pose task, 10 N on a table, 5 cm circle at 0.5 Hz, μ = 0.2
+``panda_wipe_mu05``    the same with μ = 0.5 (targets 2× looser)
+``xarm7_sphere``       xArm7 polishing a sphere of radius 0.2 m (the normal turns by up to 14°
+                       along the path; targets 2× looser)
+``panda_posture``      ``panda_wipe`` with the posture target moved (elbow out, null space)
+=====================  =========================================================================
+
+The touchdown is guarded: 2 cm/s down to 3 mm above the surface, then 4 mm/s, asking 2 N, then a
+0.2 s ramp to 10 N. At a constant 2 cm/s the impact overshot the desired force by 6.2 N (7.6 N
+at 1 N desired) and the unilateral f ≥ 0 bound clipped the force level for 14 ticks; at 4 mm/s
+the overshoot is 0.55 N and no tick is degraded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from hqp_hybrid.config import Gains
+from hqp_hybrid.sim.paths import Circle
+from hqp_hybrid.sim.scenario import Metrics, RunLog, Scenario
+from hqp_hybrid.surfaces import Plane, Sphere
+
+#: Law D gains of ``notes/limits.md`` (1/s², 1/s; k_f, d_n in N·s/m; c_t = 1 cancels friction).
+GAINS_D = Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1)
+#: Law K gains (N/m, N·s/m, N·m/rad, N·m·s/rad): law K's gains are not scaled by the inertia, so
+#: law D's would put a 3950 N·m/rad spring on a wrist of ~0.01 kg·m² (unstable at 1 kHz).
+GAINS_K = Gains(kp=4000, kd=120, kf=1, dn=60, kr=60, kw=2, kq=2, dq=0.1, ct=1)
+#: Law K on the xArm7: its joint 7 is so light that explicit rotational or joint damping above
+#: ~0.2 N·m·s/rad diverges at 1 kHz (kw = 0.1 under-damps the wrist: diverged at t = 4.8 s).
+GAINS_K_XARM7 = Gains(kp=4000, kd=120, kf=1, dn=60, kr=10, kw=0.15, kq=2, dq=0.05, ct=1)
+
+#: The guarded touchdown shared by every example (see the module docstring).
+GUARDED_APPROACH: dict[str, Any] = dict(
+    approach_height=0.02,
+    approach_speed=0.02,
+    guard_distance=0.003,
+    touchdown_speed=0.004,
+    touchdown_force=2.0,
+    force_ramp=0.2,
+)
+
+#: Elbow-out posture offset of ``panda_posture`` (rad): joints 1 and 3 turn the arm about the
+#: shoulder-wrist line, the pose task's one-dimensional null space on the Panda.
+PANDA_ELBOW_OFFSET = np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Targets:
+    """What a run must reach (issue 3). Errors are measured while sliding.
+
+    Attributes:
+        force_rms: Normal-force RMS error (N).
+        tangential_rms_mm: Tangential RMS tracking error (mm).
+        touchdown_peak: Largest f_n from touchdown to the end of the force ramp (N).
+        touchdown_overshoot: Largest f_n − f_d over the same window (N).
+        mode_switches: Exactly this many (2: one into contact, one out).
+        torque_violations: At most this many steps above the torque limits.
+    """
+
+    force_rms: float = 0.05
+    tangential_rms_mm: float = 0.05
+    touchdown_peak: float = 11.0
+    touchdown_overshoot: float = 1.0
+    mode_switches: int = 2
+    torque_violations: int = 0
+
+    def scaled(self, factor: float) -> Targets:
+        """Errors and overshoot ``factor``× looser; the peak by the same overshoot allowance."""
+        return replace(
+            self,
+            force_rms=factor * self.force_rms,
+            tangential_rms_mm=factor * self.tangential_rms_mm,
+            touchdown_overshoot=factor * self.touchdown_overshoot,
+            touchdown_peak=self.touchdown_peak + (factor - 1.0) * self.touchdown_overshoot,
+        )
+
+    def failures(self, metrics: Metrics) -> list[str]:
+        """Human-readable list of the targets ``metrics`` misses (empty: all met)."""
+        m, out = metrics, []
+        if not m.completed:
+            out.append(f"run did not complete: {m.aborted}")
+        checks = (
+            ("force RMS", m.force_rms, self.force_rms, "N"),
+            ("tangential RMS", m.tangential_rms_mm, self.tangential_rms_mm, "mm"),
+            ("touchdown peak", m.touchdown_peak, self.touchdown_peak, "N"),
+            ("touchdown overshoot", m.touchdown_overshoot, self.touchdown_overshoot, "N"),
+        )
+        for name, value, bound, unit in checks:
+            if not np.isfinite(value) or value > bound:
+                out.append(f"{name} {value:.3f} {unit} > {bound:.3f} {unit}")
+        if m.mode_switches != self.mode_switches:
+            out.append(f"{m.mode_switches} mode switches, expected {self.mode_switches}")
+        if m.torque_violation_steps > self.torque_violations:
+            out.append(f"{m.torque_violation_steps} torque-limit violation steps")
+        if m.fault_ticks:
+            out.append(f"faults on {m.fault_ticks} ticks: {', '.join(m.faults)}")
+        if m.other_contacts:
+            out.append("contacts not involving the tool: " + "; ".join(m.other_contacts))
+        return out
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A named scenario: ``build(**overrides)`` makes its :class:`Scenario`.
+
+    Attributes:
+        name, description: What it is.
+        base: ``Scenario`` fields (without the gains).
+        targets: What a run must reach (for law D; law K is the textbook comparison).
+        gains: Gains per law, used unless ``gains`` is overridden.
+    """
+
+    name: str
+    description: str
+    base: dict[str, Any]
+    targets: Targets
+    gains: dict[str, Gains] = field(default_factory=lambda: {"D": GAINS_D, "K": GAINS_K})
+
+    def build(self, **overrides: Any) -> Scenario:
+        """The scenario with ``overrides`` (``Scenario`` fields); without ``gains``, those of
+        its law."""
+        kwargs = {**self.base, **overrides}
+        if "gains" not in kwargs:
+            law = kwargs.get("law", "D")
+            if law not in self.gains:
+                raise ValueError(f"law must be one of {sorted(self.gains)}, got {law!r}")
+            kwargs["gains"] = self.gains[law]
+        return Scenario(**kwargs)
+
+
+_WIPE: dict[str, Any] = dict(
+    robot="panda",
+    surface=Plane(point=(0.5, 0.0, 0.1), normal=(0.0, 0.0, 1.0)),
+    path=Circle(radius=0.05, frequency=0.5),
+    duration=5.0,
+    force=10.0,
+    friction=0.2,
+    law="D",
+    task="pose",
+    solver="qp",
+    **GUARDED_APPROACH,
+)
+
+REGISTRY: dict[str, ScenarioSpec] = {
+    spec.name: spec
+    for spec in (
+        ScenarioSpec(
+            "panda_wipe",
+            "Panda wipes a table: 6-D pose task, 10 N, 5 cm circle at 0.5 Hz, μ = 0.2",
+            _WIPE,
+            Targets(),
+        ),
+        ScenarioSpec(
+            "panda_wipe_mu05",
+            "the Panda wipe with μ = 0.5",
+            {**_WIPE, "friction": 0.5},
+            Targets().scaled(2.0),
+        ),
+        ScenarioSpec(
+            "xarm7_sphere",
+            "xArm7 polishes a sphere (r = 0.2 m): 6-D pose task, 10 N, 5 cm circle at 0.5 Hz",
+            {
+                **_WIPE,
+                "robot": "xarm7",
+                "surface": Sphere(center=(0.45, 0.0, 0.0), radius=0.2),
+            },
+            Targets().scaled(2.0),
+            {"D": GAINS_D, "K": GAINS_K_XARM7},
+        ),
+        ScenarioSpec(
+            "panda_posture",
+            "the Panda wipe with the posture target's elbow moved out (null space)",
+            {**_WIPE, "posture_offset": PANDA_ELBOW_OFFSET},
+            Targets(),
+        ),
+    )
+}
+
+
+def names() -> list[str]:
+    """Names of the registered scenarios."""
+    return list(REGISTRY)
+
+
+def get(name: str) -> ScenarioSpec:
+    """The :class:`ScenarioSpec` called ``name``."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"scenario {name!r} is not known; known: {names()}") from None
+
+
+def build(name: str, **overrides: Any) -> Scenario:
+    """``get(name).build(**overrides)``."""
+    return get(name).build(**overrides)
+
+
+def metrics_table(rows: list[tuple[str, Metrics, Targets | None]], markdown: bool = False) -> str:
+    """A table of metrics, one row per run: (label, metrics, targets or None). The last column
+    says whether the run meets its targets."""
+    head = [
+        "run",
+        "force RMS (N)",
+        "force max (N)",
+        "tang. RMS (mm)",
+        "tang. max (mm)",
+        "touchdown peak (N)",
+        "overshoot (N)",
+        "switches",
+        "τ viol.",
+        "faults",
+        "µs/tick",
+        "targets",
+    ]
+    body = []
+    for label, m, targets in rows:
+        verdict = "-" if targets is None else ("met" if not targets.failures(m) else "MISSED")
+        body.append(
+            [
+                label,
+                f"{m.force_rms:.3f}",
+                f"{m.force_max:.3f}",
+                f"{m.tangential_rms_mm:.3f}",
+                f"{m.tangential_max_mm:.3f}",
+                f"{m.touchdown_peak:.2f}",
+                f"{m.touchdown_overshoot:+.2f}",
+                str(m.mode_switches),
+                str(m.torque_violation_steps),
+                str(m.fault_ticks),
+                f"{m.ctrl_us_mean:.0f}",
+                verdict,
+            ]
+        )
+    if markdown:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(lines)
+    widths = [max(len(r[i]) for r in [head, *body]) for i in range(len(head))]
+    fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
+    return "\n".join(fmt.format(*r) for r in [head, *body])
+
+
+def targets_text(targets: Targets) -> str:
+    """One line stating the targets."""
+    return (
+        f"targets: force RMS ≤ {targets.force_rms:.3f} N, tangential RMS ≤ "
+        f"{targets.tangential_rms_mm:.3f} mm, touchdown peak ≤ {targets.touchdown_peak:.1f} N, "
+        f"overshoot ≤ {targets.touchdown_overshoot:.1f} N, {targets.mode_switches} mode switches, "
+        f"≤ {targets.torque_violations} torque violations, no faults"
+    )
+
+
+def outputs(log: RunLog, plot: str | None, render: str | None, title: str) -> list[str]:
+    """Write the optional plot and video of ``log``; returns lines saying what was written."""
+    from pathlib import Path
+
+    lines = []
+    if plot:
+        from hqp_hybrid.sim.plot import plot_run
+
+        Path(plot).parent.mkdir(parents=True, exist_ok=True)
+        lines.append(f"plot: {plot_run(log, plot, title=title)}")
+    if render:
+        from hqp_hybrid.sim.render import render_run
+
+        Path(render).parent.mkdir(parents=True, exist_ok=True)
+        lines.append(f"video: {render_run(log, render)}")
+    return lines
