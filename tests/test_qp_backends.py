@@ -8,7 +8,7 @@ import pytest
 from hqp_hybrid.errors import SolverNotFound
 from hqp_hybrid.qp import backend_names, make_backend
 
-BACKENDS = ("daqp", "proxqp", "qpsolvers:quadprog")
+BACKENDS = backend_names()  # every installed one, qpsolvers:daqp / :proxqp included
 
 
 def box_qp(d: int = 3):

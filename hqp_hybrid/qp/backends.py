@@ -41,6 +41,9 @@ import numpy as np
 from hqp_hybrid.errors import SolverNotFound
 from hqp_hybrid.qp.problem import FloatArray
 
+#: qpsolvers backends that accept a positive semidefinite H.
+_SEMIDEFINITE_OK = frozenset({"proxqp", "osqp", "clarabel", "piqp", "scs", "highs", "ecos"})
+
 #: Backend names accepted without a ``qpsolvers:`` prefix.
 NATIVE_BACKENDS: tuple[str, ...] = ("daqp", "proxqp")
 
@@ -188,8 +191,9 @@ class ProxqpBackend(QPBackend):
     the first call does ``init``, later ones ``update`` + ``solve`` warm-started from the
     caller's primal guess and the previous multipliers. Status map: SOLVED → solved,
     MAX_ITER_REACHED → max_iter, PRIMAL_INFEASIBLE / SOLVED_CLOSEST_PRIMAL_FEASIBLE →
-    infeasible, anything else → failed. ``eps_primal_inf`` is lowered to 1e-14 and the
-    duality gap is checked (see the module docstring).
+    infeasible (SOLVED_CLOSEST_PRIMAL_FEASIBLE with a primal residual ≤ 10 eps → solved),
+    anything else → failed. ``eps_primal_inf`` is lowered to 1e-14, the closest-feasible
+    mode is on and the duality gap is checked (see the module docstring).
     """
 
     name = "proxqp"
@@ -210,10 +214,12 @@ class ProxqpBackend(QPBackend):
         st.eps_duality_gap_abs = eps
         st.eps_duality_gap_rel = 0.0
         # its default infeasibility threshold (1e-4) declared 0.4 % of feasible random
-        # level QPs "primal infeasible" (still 1 in 4000 at 1e-10); at 1e-14 none. It
-        # hardly ever certifies a truly infeasible level either way: those end at
-        # max_iter, so keep max_iter small in a control loop
+        # level QPs "primal infeasible"; at 1e-14 still ~1 in 10⁴ (a 3-variable QP that
+        # DAQP and quadprog solve was "infeasible" for every setting we tried). In its
+        # closest-feasible mode it then returns "SOLVED_CLOSEST_PRIMAL_FEASIBLE" with a
+        # primal residual of 1e-13: that is a solution (and the polish certifies it)
         st.eps_primal_inf = 1e-14
+        st.primal_infeasibility_solving = True
         st.max_iter = max_iter
         st.max_iter_in = max_iter
         st.verbose = False
@@ -227,6 +233,7 @@ class ProxqpBackend(QPBackend):
         self._z0 = np.zeros(n)
         self._dual = np.zeros(m)
         out = self._proxqp.QPSolverOutput
+        self._closest = out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE
         self._status = {
             out.PROXQP_SOLVED: "solved",
             out.PROXQP_MAX_ITER_REACHED: "max_iter",
@@ -264,6 +271,8 @@ class ProxqpBackend(QPBackend):
         info = qp.results.info
         status = self._status.get(info.status, "failed")
         iters = int(info.iter)
+        if info.status == self._closest and info.pri_res <= 10.0 * self.eps:
+            status = "solved"  # closest feasible point with no infeasibility: solved
         if status not in ("solved", "max_iter"):
             self._dual[:] = 0.0
             return BackendResult(None, status, iters, None)
@@ -288,7 +297,8 @@ class QpsolversBackend(QPBackend):
     """Any ``qpsolvers`` backend through ``qpsolvers.solve_problem`` (cross-checks).
 
     Two-sided rows become one-sided ``G z ≤ h`` rows (infinite sides dropped). No warm
-    start, no iteration count; ``found = False`` is reported as ``"failed"``.
+    start, no iteration count; ``found = False`` is reported as ``"failed"``. Known
+    iterative solvers (proxqp, osqp) get tight tolerances and are polished.
     """
 
     name = "qpsolvers"
@@ -307,6 +317,25 @@ class QpsolversBackend(QPBackend):
         self._qpsolvers = qpsolvers
         self.solver = solver
         self.name = f"qpsolvers:{solver}"  # type: ignore[misc]
+        self._options = self._tolerances(solver, max_iter, eps)
+        # iterative solvers stop on residual tolerances: polish their answers; those
+        # that take a semidefinite H get it unregularised (no bias to refine away)
+        self.polish_default = solver not in ("quadprog", "daqp")  # type: ignore[misc]
+        self.needs_pd = solver not in _SEMIDEFINITE_OK  # type: ignore[misc]
+
+    @staticmethod
+    def _tolerances(solver: str, max_iter: int, eps: float) -> dict[str, object]:
+        """Tolerance options of the solvers we know (qpsolvers' defaults are loose: its
+        ProxQP stops at eps_abs = 1e-3); other solvers get their own defaults."""
+        if solver == "proxqp":
+            return {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max_iter,
+                    "check_duality_gap": True, "eps_duality_gap_abs": eps,
+                    "eps_duality_gap_rel": 0.0}  # (its one-shot solve takes no eps_primal_inf)
+        if solver == "osqp":
+            return {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max_iter, "polish": True}
+        if solver == "daqp":
+            return {"primal_tol": eps, "iter_limit": max_iter, "eps_prox": 0.0}
+        return {}
 
     def solve(self, H, g, G, lo, hi, z0=None):
         up = np.isfinite(hi)
@@ -317,7 +346,8 @@ class QpsolversBackend(QPBackend):
         problem = qpsolvers.Problem(H, g, Gi if h.size else None, h if h.size else None)  # type: ignore[attr-defined]
         self._remember(H, G, lo, hi, None)
         try:
-            sol = qpsolvers.solve_problem(problem, solver=self.solver, initvals=z0)  # type: ignore[attr-defined]
+            sol = qpsolvers.solve_problem(  # type: ignore[attr-defined]
+                problem, solver=self.solver, initvals=z0, **self._options)
         except Exception:  # the backends raise a variety of errors on infeasible data
             return BackendResult(None, "failed", 0, None)
         if not sol.found or sol.x is None:

@@ -264,13 +264,35 @@ def solve_level(
     else:
         return LevelOutcome(out.status, iterations)
     z, duals = out.z, out.duals
-    if Mk is not None and not polish and settings.refine_iter > 0:
+    if Mk is not None and settings.refine_iter > 0 and out.status == "solved":
         rho = rho_prior if attempt == 0 else min(1.0, rho_prior * 1e3)
-        z, duals, extra = _refine(backend, Mk, g, z, duals, rho, settings)
+        if rank < d and duals is not None and duals.any():
+            # with active rows the optimum may move far along the level's null
+            # directions, where μ makes proximal steps ~1/μ short (10 refinements left
+            # a weighted level 0.36 off its optimum): re-solve, warm, with ε I instead
+            eps_k = eps * 1e3**attempt
+            again = backend.solve(H + eps_k * _identity(d), g, G, lo, hi, z)
+            iterations += again.iterations
+            if again.status == "solved" and again.z is not None:
+                z, duals, Mk = again.z, again.duals, eps_k * _identity(d)
+                s_min = float(svd[1][rank - 1]) if rank else 1.0
+                rho = max(rho, eps_k / (s_min * s_min + eps_k))
+        # remove the regularisation's bias: its optimum may hold rows (multipliers ~μ)
+        # that the exact level does not, which a polish would then certify
+        z, duals, extra, converged = _refine(backend, Mk, g, z, duals, rho, settings)
         iterations += extra
+        if not converged:
+            # slow contraction (a direction with σ² ≪ ε, e.g. weighted levels 1e10
+            # apart): the active set is settled by now, solve its KKT system exactly
+            zp, certified, kkt_duals = polish_level(H, g, G, lo, hi, z, duals)
+            # without a certificate these are multipliers of a still biased problem:
+            # do not pin rows on them
+            z, duals = (zp, kkt_duals) if certified else (z, None)
     if polish:
-        z, certified = polish_level(H, g, G, lo, hi, z, duals)
-        if out.status != "solved" and not certified:
+        z, certified, kkt_duals = polish_level(H, g, G, lo, hi, z, duals)
+        if certified:
+            duals = kkt_duals
+        elif out.status != "solved":
             return LevelOutcome(out.status, iterations)
     if not math.isfinite(z.sum()):
         return LevelOutcome("failed", iterations)
@@ -318,7 +340,7 @@ def _refine(
     duals: FloatArray | None,
     rho_prior: float,
     settings: CascadeSettings,
-) -> tuple[FloatArray, FloatArray | None, int]:
+) -> tuple[FloatArray, FloatArray | None, int, bool]:
     """Proximal refinement: z ← argmin of the level + ½ (z − z_prev)ᵀ M (z − z_prev).
 
     Every solve keeps H + M and shifts g by −M z_prev, so a backend that keeps its
@@ -326,10 +348,13 @@ def _refine(
     the solve was exact: no weak direction (ρ = 0) and no active row. Otherwise stop
     when the step is negligible, or when the bias it predicts, step · ρ / (1 − ρ) with
     ρ the larger of the prior and the observed ratio of successive steps, is.
+
+    Returns:
+        (z, duals, iterations, converged).
     """
     active = duals is not None and bool(duals.any())
     if rho_prior == 0.0 and not active:
-        return z, duals, 0
+        return z, duals, 0, True
     iterations = 0
     prev = 0.0
     for _ in range(settings.refine_iter):
@@ -341,15 +366,15 @@ def _refine(
         z, duals = ref.z, ref.duals
         tol = settings.refine_tol * (1.0 + float(np.abs(z).max()))
         if step <= tol:
-            break
+            return z, duals, iterations, True
         if prev > 0.0 or not active:
             rho = max(rho_prior, step / prev if prev > 0.0 else 0.0)
             if rho >= 1.0:
                 break  # not contracting (active set changing): stop, z is feasible
             if step * rho / (1.0 - rho) <= tol:
-                break
+                return z, duals, iterations, True
         prev = step
-    return z, duals, iterations
+    return z, duals, iterations, False
 
 
 def polish_level(
@@ -361,41 +386,64 @@ def polish_level(
     z: FloatArray,
     duals: FloatArray | None,
     tol: float = 1e-9,
-) -> tuple[FloatArray, bool]:
+) -> tuple[FloatArray, bool, FloatArray | None]:
     """Exact solution for the backend's active set, if it is optimal; else ``z``.
 
     With W the rows holding a non-negligible multiplier and c their limit (the one
     nearer to G z), solve the KKT system ``[H Wᵀ; W 0] [z; y] = [−g; c]`` in the
     least-squares sense (minimum norm if H is singular); rows whose y comes out with the
-    wrong sign (weakly active rows, whose multiplier the backend only knew to its
-    tolerance) are released and the system solved again, at most three times. The
-    result is kept only if it certifies optimality: the system is solved (residual ≤
-    tol), every row is within tol of feasibility and y has the right signs (≥ 0 at
-    upper, ≤ 0 at lower limits).
-    With nothing active this is the exact (minimum-norm) unconstrained minimiser.
+    wrong sign are released and the system solved again, at most three times. Rows whose
+    multiplier is tiny (≤ 1e-8 · max(1, ‖g‖∞), what an iterative backend reports for a
+    row it only grazes) are first left free, and held only if that point is infeasible.
+    The result is kept only if it certifies optimality: the system is solved (residual
+    ≤ tol), every row is within tol of feasibility and y has the right signs (≥ 0 at
+    upper, ≤ 0 at lower limits). With nothing active this is the exact (minimum-norm)
+    unconstrained minimiser.
 
     Returns:
-        (z, certified): the polished z and True, or the input z and False.
+        (z, certified, multipliers): the polished z, True and its KKT multipliers (one
+        per row, 0 for free rows), or the input z, False and None.
     """
-    d = H.shape[0]
     if duals is None:
-        active = np.zeros(G.shape[0], dtype=bool)
-        upper = active
-        limit = hi
-    else:
-        # side: the limit nearer to G z (a tiny multiplier of the wrong sign must not
-        # select an infinite limit); rows with a negligible multiplier are left free
-        Gz = G @ z
-        with np.errstate(invalid="ignore"):
-            upper = np.abs(hi - Gz) <= np.abs(Gz - lo)
-        limit = np.where(upper, hi, lo)
-        thr = 1e-12 * max(1.0, float(np.abs(g).max()))
-        active = (np.abs(duals) > thr) & np.isfinite(limit)
+        return _kkt_polish(H, g, G, lo, hi, np.zeros(G.shape[0], dtype=bool), hi,
+                           np.zeros(G.shape[0], dtype=bool), z, tol)
+    # side: the limit nearer to G z (a tiny multiplier of the wrong sign must not select
+    # an infinite limit); rows with a negligible multiplier are left free
+    Gz = G @ z
+    with np.errstate(invalid="ignore"):
+        upper = np.abs(hi - Gz) <= np.abs(Gz - lo)
+    limit = np.where(upper, hi, lo)
+    scale = max(1.0, float(np.abs(g).max()))
+    held = np.isfinite(limit) & (np.abs(duals) > 1e-12 * scale)
+    strong = held & (np.abs(duals) > 1e-8 * scale)
+    if strong.sum() < held.sum():
+        out = _kkt_polish(H, g, G, lo, hi, strong, limit, upper, z, tol)
+        if out[1]:
+            return out
+    return _kkt_polish(H, g, G, lo, hi, held, limit, upper, z, tol)
+
+
+def _kkt_polish(
+    H: FloatArray,
+    g: FloatArray,
+    G: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    held: FloatArray,
+    limit: FloatArray,
+    upper: FloatArray,
+    z: FloatArray,
+    tol: float,
+) -> tuple[FloatArray, bool, FloatArray | None]:
+    """The KKT solve and checks of :func:`polish_level` for the rows ``held``."""
+    d = H.shape[0]
+    active = held.copy()
     for _ in range(3):  # drop rows whose multiplier comes out of the wrong sign, re-solve
         na = int(active.sum())
         if not na:
             zp = np.linalg.lstsq(H, -g, rcond=1e-13)[0]
             residual = H @ zp + g
+            y = np.zeros(0)
             break
         W = G[active]
         up = upper[active]
@@ -412,15 +460,19 @@ def polish_level(
             break
         active[np.flatnonzero(active)[wrong]] = False
     else:
-        return z, False
+        return z, False, None
     if not np.isfinite(zp).all() or float(np.abs(residual).max()) > tol * (
             1.0 + float(np.abs(g).max())):
-        return z, False
+        return z, False, None
     Gz = G @ zp
     with np.errstate(invalid="ignore"):
         ok = bool(np.all(Gz <= hi + tol * (1.0 + np.abs(hi)))
                   and np.all(Gz >= lo - tol * (1.0 + np.abs(lo))))
-    return (zp, True) if ok else (z, False)
+    if not ok:
+        return z, False, None
+    duals = np.zeros(G.shape[0])
+    duals[active] = y
+    return zp, True, duals
 
 
 def _shrink(
