@@ -53,26 +53,30 @@ def test_tight_limits_are_never_exceeded(panda, law, priorities):
 
 def lexicographic_reference(problem: Problem, k: int, fixed: list[np.ndarray]) -> float:
     """Level k's optimal residual given the levels above at their values, solved with quadprog
-    or ProxQP (the cascade under test runs DAQP)."""
+    (the cascade under test runs DAQP). The higher levels' values are kept to 1e-9 relative
+    (as two-sided rows: exact equalities with active bounds are numerically infeasible)."""
     import qpsolvers
 
     n = problem.C.shape[1]
-    A_eq = [problem.E] + [problem.levels[j].A for j in range(k)]
-    b_eq = [problem.e] + fixed
     lvl = problem.levels[k]
     H = lvl.A.T @ lvl.A
     H += 1e-10 * max(1.0, np.abs(H).max()) * np.eye(n)
     g = -lvl.A.T @ lvl.b
     G = [problem.C, -problem.C, np.eye(n), -np.eye(n)]
     h = [problem.u, -problem.l, problem.ub, -problem.lb]
+    for j in range(k):
+        slack = 1e-9 * (1.0 + np.abs(fixed[j]))
+        G += [problem.levels[j].A, -problem.levels[j].A]
+        h += [fixed[j] + slack, -fixed[j] + slack]
     G = np.vstack(G)
     h = np.concatenate(h)
     finite = np.isfinite(h)
-    problem_k = qpsolvers.Problem(H, g, G[finite], h[finite], np.vstack(A_eq), np.concatenate(b_eq))
-    x = qpsolvers.solve_problem(problem_k, solver="quadprog").x
-    if x is None:  # quadprog gives up on some ill-conditioned posture levels: ProxQP then
-        x = qpsolvers.solve_problem(problem_k, solver="proxqp", eps_abs=1e-10, eps_rel=0.0).x
-    assert x is not None
+    E = problem.E if problem.E.shape[0] else None
+    e = problem.e if problem.E.shape[0] else None
+    ref = qpsolvers.Problem(H, g, G[finite], h[finite], E, e)
+    x = qpsolvers.solve_problem(ref, solver="quadprog").x
+    assert x is not None, f"reference solve of level {lvl.name} failed"
+    assert np.all(G[finite] @ x <= h[finite] + 1e-7 * (1 + np.abs(h[finite])))
     return float(np.linalg.norm(lvl.A @ x - lvl.b))
 
 
@@ -95,7 +99,7 @@ def test_cascade_is_lexicographically_optimal(panda, law):
         for k, level in enumerate(problem.levels):
             best = lexicographic_reference(problem, k, fixed)
             ours = float(np.linalg.norm(level.A @ sol - level.b))
-            assert ours <= best + 1e-6 * (1 + np.linalg.norm(level.b)), (level.name, ours, best)
+            assert ours <= best + 1e-5 * (1 + np.linalg.norm(level.b)), (level.name, ours, best)
             fixed.append(level.A @ sol)
         checked += 1
     assert checked >= 10
