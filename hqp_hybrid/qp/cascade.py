@@ -12,7 +12,7 @@ orthonormal basis of the directions still free,
 
 level k is an inequality-only QP in z:
 
-    min ½ zᵀ (Z_kᵀ A_kᵀ A_k Z_k / s + ε I) z − (Z_kᵀ A_kᵀ (b_k − A_k x_{k−1}) / s)ᵀ z
+    min ½ zᵀ (Z_kᵀ A_kᵀ A_k Z_k / s + M) z − (Z_kᵀ A_kᵀ (b_k − A_k x_{k−1}) / s)ᵀ z
     s.t.  lo0 − G0 x_{k−1} ≤ G0 Z_k z ≤ hi0 − G0 x_{k−1},     G0 = [C; I],
 
 with s = max diag(Z_kᵀ A_kᵀ A_k Z_k) (so ‖H‖ ≈ 1 and tolerances are in units of x)
@@ -29,21 +29,23 @@ and rows scaled to unit norm. Properties this buys:
   declared 2.4 % of random lower-level QPs infeasible; with pinning 0.07 % (measured on
   3000 random 3-level problems, N = 8).
 
-Regularisation (backends that need H ≻ 0: DAQP, quadprog). With A_k Z_k / √s = U Σ Vᵀ,
-H gets μ = 1e-6 on the level's null directions (the unconstrained optimum has no
-component there, so no bias) and ε = 1e-9 only on weak directions (σ² < 1e-6); H is then
-exact in every direction the level determines and has condition number ≤ 1e6. A plain
-ε I (condition number 1e9) made DAQP declare ~1 feasible level QP in 1000 infeasible or
-cycle; as a second line, a failed level is retried with the regularisation ×1e3, twice.
-When rows are active or weak directions exist, the remaining bias is removed by
-proximal refinement: re-solve with g − M z (same H and active set: DAQP reuses its
-factorisation, one iteration) until the step, extrapolated with the observed
-contraction, is below 1e-13 relative; the limit is the exact solution of the
-unregularised level (minimum-norm in directions no level determines). ProxQP takes the
-semidefinite H as is and is polished instead (:func:`polish_level`). Measured on random
-hierarchies with no active inequality: error vs the null-space pseudo-inverse reference
-≤ 1e-12 relative (3e-11 on ill-conditioned ones), up to 6e-7 with plain ε I and no
-refinement.
+Regularisation M (backends that need H ≻ 0: DAQP, quadprog). With A_k Z_k / √s =
+U Σ Vᵀ, M is μ = 1e-6 on the level's null directions (the unconstrained optimum has no
+component there: no bias) and ε = 1e-9 on weak directions (σ² < 1e-6), 0 elsewhere;
+with no active row the solve is then exact at once and H + M has condition number
+≤ 1e6. (A plain ε I, condition number 1e9, made DAQP declare ~1 feasible level QP in
+1000 infeasible or cycle; a failed level is also retried with M ×1e3, twice.) With
+active rows the optimum may move far along the null directions, where μ makes
+proximal steps short: the level is re-solved, warm, with M = ε I. Any remaining bias
+is removed by proximal refinement: re-solve with g − M z (same H and active set: DAQP
+reuses its factorisation, one iteration) until the step, extrapolated with the observed
+contraction, is below 1e-13 relative; if it stalls (σ² ≪ ε), the KKT system of the
+settled active set is solved exactly (:func:`polish_level`, kept only if certified).
+The limit is the exact solution of the unregularised level (minimum-norm in directions
+no level determines). ProxQP takes the semidefinite H as is and is polished. Measured
+on random hierarchies with no active inequality: error vs the null-space pseudo-inverse
+reference ≤ 1e-12 relative (3e-11 on ill-conditioned ones), up to 6e-7 with plain ε I
+and no refinement.
 """
 
 from __future__ import annotations
