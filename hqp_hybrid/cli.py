@@ -89,13 +89,76 @@ def demo_tick(out=sys.stdout) -> None:
     )
 
 
+def demo_wipe(out_dir: str = "out", duration: float = 5.0, out=sys.stdout) -> bool:
+    """The Panda wipe (scenario ``panda_wipe``) headless: metrics table, ``OUT/panda_wipe.png``.
+    Returns whether the run met its targets."""
+    from pathlib import Path
+
+    from hqp_hybrid.sim import run, scenarios
+
+    spec = scenarios.get("panda_wipe")
+    print(f"\nMuJoCo, {spec.description} (law D QP, {duration:g} s of sliding):", file=out)
+    t0 = time.perf_counter()
+    log = run(spec.build(duration=duration), progress=True)
+    wall = time.perf_counter() - t0
+    text, ok = scenarios.report([("panda_wipe", log, spec.targets)])
+    print(scenarios.targets_text(spec.targets), file=out)
+    print(text, file=out)
+    print(f"simulated {log.t[-1]:.2f} s in {wall:.1f} s of wall time", file=out)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    for line in scenarios.outputs(log, str(Path(out_dir) / "panda_wipe.png"), None, "panda_wipe"):
+        print(line, file=out)
+    return ok
+
+
+def run_scenario(args: argparse.Namespace, out=sys.stdout) -> bool:
+    """``hqp-hybrid run``: one registered scenario, its metrics table, optional plot/video."""
+    from hqp_hybrid.sim import run, scenarios
+
+    spec = scenarios.get(args.scenario)
+    overrides = scenarios.overrides_from(args)
+    if args.friction is not None:
+        overrides["friction"] = args.friction
+    log = run(spec.build(**overrides), progress=not args.quiet)
+    label = f"{spec.name} (law {args.law}, {args.solver})"
+    for line in scenarios.outputs(log, args.plot, args.render, title=label):
+        print(line, file=out)
+    text, ok = scenarios.report([(label, log, spec.targets)])
+    print(scenarios.targets_text(spec.targets), file=out)
+    print(text, file=out)
+    return ok
+
+
 def main(argv: list[str] | None = None) -> int:
+    from hqp_hybrid.sim import scenarios
+
     parser = argparse.ArgumentParser(prog="hqp-hybrid", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("demo", help="a Panda tick, then the Panda wipe in MuJoCo (metrics, plot)")
+    demo = sub.add_parser(
+        "demo", help="a Panda tick, then the Panda wipe in MuJoCo (metrics, plot)"
+    )
+    demo.add_argument("--out", default="out", help="directory of the plot (default %(default)s)")
+    demo.add_argument("--duration", type=float, default=5.0, help="sliding time, s")
+    demo.add_argument("--no-tick", action="store_true", help="skip the one-tick comparison")
+    runner = sub.add_parser(
+        "run",
+        help="run a registered scenario (see `hqp-hybrid list`)",
+        description="Run a registered scenario and print its metrics table; exit 1 if it "
+        "misses its targets (they are law D's).",
+    )
+    runner.add_argument("scenario", choices=scenarios.names())
+    scenarios.add_run_arguments(runner, duration=5.0)
+    runner.add_argument("--friction", type=float, default=None, help="override μ")
+    sub.add_parser("list", help="the registered scenarios")
     args = parser.parse_args(argv)
     if args.command == "demo":
-        demo_tick()
+        if not args.no_tick:
+            demo_tick()
+        return 0 if demo_wipe(args.out, args.duration) else 1
+    if args.command == "run":
+        return 0 if run_scenario(args) else 1
+    for name in scenarios.names():
+        print(f"{name:<18} {scenarios.get(name).description}")
     return 0
 
 

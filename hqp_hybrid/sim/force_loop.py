@@ -209,9 +209,17 @@ def simulate(problem: ForceLoop1D, duration: float = 1.0) -> ForceLoopRun:
     return ForceLoopRun(problem, model, t, x, f_e, f_star, z)
 
 
-def render(run: ForceLoopRun, path: str | Path, *, fps: float = 30.0, slow_motion: float = 4.0):
+def render(
+    run: ForceLoopRun,
+    path: str | Path,
+    *,
+    fps: float = 30.0,
+    slow_motion: float = 4.0,
+    scale: float = 5.0,
+) -> Path:
     """A GIF/MP4 of the mass on the surface (``MUJOCO_GL=egl`` headless), ``slow_motion``×
-    slower than real time; the penetration is drawn to scale ×10 (it is millimetres)."""
+    slower than real time; the surface is drawn deflecting under the mass by ``scale``× the
+    penetration (it is millimetres)."""
     from hqp_hybrid.sim.render import make_renderer_for_model, write_video
 
     model = run.model
@@ -219,12 +227,15 @@ def render(run: ForceLoopRun, path: str | Path, *, fps: float = 30.0, slow_motio
     renderer = make_renderer_for_model(model, 320, 240)
     cam = mujoco.MjvCamera()
     cam.lookat[:] = (0.0, 0.0, 0.0)
-    cam.distance, cam.azimuth, cam.elevation = 0.25, 90.0, -10.0
+    cam.distance, cam.azimuth, cam.elevation = 0.3, 90.0, -20.0
     stride = max(1, round(1.0 / (fps * slow_motion * run.problem.timestep)))
+    plate = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "surface")
+    top = model.geom_pos[plate].copy()
     frames = []
     try:
         for k in range(0, len(run.t), stride):
-            data.qpos[0] = 10.0 * run.z[k]
+            data.qpos[0] = scale * run.z[k]
+            model.geom_pos[plate] = top + np.array([0.0, 0.0, scale * min(0.0, run.z[k])])
             mujoco.mj_kinematics(model, data)
             renderer.update_scene(data, camera=cam)
             frames.append(renderer.render().copy())

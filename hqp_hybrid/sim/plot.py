@@ -10,9 +10,9 @@ from hqp_hybrid.sim.scenario import PHASES, RunLog
 
 
 def plot_run(log: RunLog, path: str | Path, *, title: str | None = None, dpi: int = 110) -> Path:
-    """Write a PNG with three panels: measured f_n against f_d with the contact-mode timeline
-    and the phases shaded; the tangential tracking error (mm); each joint's |τ| as a fraction of
-    its limit (1 = on the limit).
+    """Write a PNG with three panels: measured f_n against f_d (drawn in contact mode) with the
+    contact-mode timeline and the phases marked; the tangential tracking error and the tool
+    centre's φ in contact mode (mm); each joint's |τ| as a fraction of its limit (1 = on it).
 
     Returns:
         ``path``.
@@ -27,7 +27,7 @@ def plot_run(log: RunLog, path: str | Path, *, title: str | None = None, dpi: in
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     ax = axes[0]
     ax.plot(t, log.f_n, lw=1.0, label="measured $f_n$")
-    ax.plot(t, log.f_d, "k--", lw=1.0, label="desired $f_d$")
+    ax.plot(t, np.where(log.contact, log.f_d, np.nan), "k--", lw=1.0, label="desired $f_d$")
     top = max(1.0, float(np.nanmax(log.f_n)) if len(t) else 1.0, float(np.max(log.f_d, initial=0)))
     ax.fill_between(
         t,
@@ -57,10 +57,16 @@ def plot_run(log: RunLog, path: str | Path, *, title: str | None = None, dpi: in
                 va="bottom",
             )
 
-    ax = axes[1]
-    ax.plot(t, 1e3 * log.e_t, lw=1.0, label="tangential")
-    ax.plot(t, 1e3 * log.e_n, lw=0.8, alpha=0.7, label="tool-centre φ")
-    ax.set_ylabel("error (mm)")
+    ax = axes[1]  # in contact mode only: in free space φ is the approach height, centimetres
+    ax.plot(t, np.where(log.contact, 1e3 * log.e_t, np.nan), lw=1.0, label="tangential")
+    ax.plot(
+        t,
+        np.where(log.contact, 1e3 * log.e_n, np.nan),
+        lw=0.8,
+        alpha=0.7,
+        label="tool-centre φ (penetration < 0)",
+    )
+    ax.set_ylabel("error in contact (mm)")
     ax.legend(loc="upper right", fontsize=8)
 
     ax = axes[2]

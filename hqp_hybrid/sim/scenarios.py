@@ -273,3 +273,100 @@ def outputs(log: RunLog, plot: str | None, render: str | None, title: str) -> li
         Path(render).parent.mkdir(parents=True, exist_ok=True)
         lines.append(f"video: {render_run(log, render)}")
     return lines
+
+
+def add_run_arguments(parser: Any, *, duration: float) -> None:
+    """The options every robot example and ``hqp-hybrid run`` share (argparse)."""
+    parser.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    parser.add_argument("--render", metavar="FILE", help="write a video of the run (.gif, .mp4)")
+    parser.add_argument(
+        "--duration", type=float, default=duration, help=f"sliding time, s (default {duration})"
+    )
+    parser.add_argument("--law", choices=("D", "K"), default="D", help="control law (default D)")
+    parser.add_argument(
+        "--solver", choices=("qp", "closed-form"), default="qp", help="solver (default qp)"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def overrides_from(args: Any) -> dict[str, Any]:
+    """``Scenario`` overrides from the options of :func:`add_run_arguments`."""
+    return dict(duration=args.duration, law=args.law, solver=args.solver)
+
+
+def report(rows: list[tuple[str, RunLog, Targets | None]]) -> tuple[str, bool]:
+    """The metrics table of ``rows`` (label, log, targets), the targets missed, and whether all
+    were met."""
+    table = metrics_table([(label, log.metrics(), t) for label, log, t in rows])
+    lines, ok = [table], True
+    for label, log, targets in rows:
+        if targets is None:
+            continue
+        missed = targets.failures(log.metrics())
+        ok &= not missed
+        for miss in missed:
+            lines.append(f"{label}: MISSED {miss}")
+    return "\n".join(lines), ok
+
+
+@dataclass(frozen=True)
+class RunDifference:
+    """How two runs of the same task differ (``b`` − ``a``), ticks aligned on the start of the
+    slide (the trajectory is a function of the time since then).
+
+    Attributes:
+        tool_max_um, tool_rms_um: Tool-position difference over the aligned ticks (µm).
+        tool_slide_max_um: The same while sliding (µm).
+        force_max: Largest |Δf_n| over the aligned ticks (N).
+        joint_max: Largest |Δq| per joint while sliding (rad).
+        frame_max_cm: Largest displacement of ``frame`` (the elbow) while sliding (cm).
+        touchdown_shift_ms: Touchdown time difference (ms).
+    """
+
+    tool_max_um: float
+    tool_rms_um: float
+    tool_slide_max_um: float
+    force_max: float
+    joint_max: np.ndarray
+    frame_max_cm: float
+    touchdown_shift_ms: float
+
+
+def aligned_ticks(a: RunLog, b: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """Tick indices of ``a`` and ``b`` to compare: the same clock before the slide starts
+    (settle, approach: same schedule), then aligned on the start of the slide."""
+    ia, ib = (int(np.flatnonzero(log.mask("slide"))[0]) for log in (a, b))
+    before = min(ia, ib)
+    n = min(len(a) - ia, len(b) - ib)
+    return (
+        np.r_[np.arange(ia - before, ia), np.arange(ia, ia + n)],
+        np.r_[np.arange(ib - before, ib), np.arange(ib, ib + n)],
+    )
+
+
+def compare_runs(a: RunLog, b: RunLog, frame: str) -> RunDifference:
+    """:class:`RunDifference` of two runs of one scenario (the robot's ``frame`` is followed)."""
+    import pinocchio as pin
+
+    ka, kb = aligned_ticks(a, b)
+    dx = np.linalg.norm(a.x[ka] - b.x[kb], axis=1)
+    slide = a.mask("slide")[ka] & b.mask("slide")[kb]
+    qa, qb = a.q[ka][slide], b.q[kb][slide]
+    robot = a.scenario.load_robot()
+    data = robot.model.createData()
+    fid = robot.model.getFrameId(frame)
+
+    def place(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(robot.model, data, q)
+        return data.oMf[fid].translation.copy()
+
+    moved = max(np.linalg.norm(place(p) - place(r)) for p, r in zip(qa, qb, strict=True))
+    return RunDifference(
+        tool_max_um=1e6 * float(dx.max()),
+        tool_rms_um=1e6 * float(np.sqrt(np.mean(dx**2))),
+        tool_slide_max_um=1e6 * float(dx[slide].max()),
+        force_max=float(np.abs(a.f_n[ka] - b.f_n[kb]).max()),
+        joint_max=np.abs(qa - qb).max(axis=0),
+        frame_max_cm=100.0 * float(moved),
+        touchdown_shift_ms=1e3 * float((b.touchdown_time or 0.0) - (a.touchdown_time or 0.0)),
+    )
