@@ -6,6 +6,8 @@ contact) with the fast path off: ‖Δτ‖∞ ≤ 1e-7 · max(1, ‖τ‖∞) a
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -55,7 +57,7 @@ def random_tick(robot, surface, rng, contact: bool, task: str):
 def test_qp_equals_closed_form(robots, name, law, task, priorities, backend):
     robot = robots[name]
     surface, qp, cf = make_pair(robot, law, task, priorities, backend)
-    rng = np.random.default_rng(abs(hash((name, law, task, priorities))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{name}{law}{task}{priorities}".encode()))
     checked = 0
     worst = 0.0
     for i in range(4 * N_STATES):
