@@ -316,3 +316,33 @@ def test_solver_failure_is_flagged_and_safe(panda, monkeypatch):
     cmd = ctrl.step(*pressing_tick(panda, x, dx=(0.08, 0.05, 0.0)))
     assert cmd.fault == "solver_failure"
     assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= limits)
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_joint_limits_bind(panda, law):
+    """With joint limits on, a joint running into its position limit is braked in time: the q̈
+    that the command produces (pinocchio's ABA) keeps q + q̇ H + ½ q̈ H² ≤ q_max over the
+    horizon H and |q̇ + q̈ dt| ≤ v_max; without the rows the same tick would not."""
+    import pinocchio as pin
+
+    surface, x = table_at_tool(panda)
+    gains = hh.Gains(kp=3000, kd=100)
+    ctrl = hh.HybridController(panda, surface, gains, law=law, joint_limits=True)
+    free = hh.HybridController(panda, surface, gains, law=law)
+    q, v, wrench, target = pressing_tick(panda, x, f_n=0.0)
+    q[3] = panda.position_upper[3] - 0.002
+    v[3] = 1.0  # elbow heading for its upper limit
+    horizon = ctrl.horizon
+    data = panda.model.createData()
+
+    def predicted(tau):
+        qdd = pin.aba(panda.model, data, q, v, tau)
+        return q + v * horizon + 0.5 * qdd * horizon**2, v + qdd * ctrl.dt
+
+    cmd = ctrl.step(q, v, wrench, target)
+    q_h, v_next = predicted(cmd.tau)
+    assert cmd.mode == "free" and "q_max[3]" in cmd.active
+    assert q_h[3] <= panda.position_upper[3] + 1e-9
+    assert np.all(np.abs(v_next) <= panda.velocity_limit + 1e-9)
+    q_h_free, _ = predicted(free.step(q, v, wrench, target).tau)
+    assert q_h_free[3] > panda.position_upper[3]
