@@ -89,7 +89,7 @@ def test_cascade_is_lexicographically_optimal(panda, law):
     rng = np.random.default_rng(1)
     checked = 0
     for _ in range(40):
-        q, v, wrench, target = pressing_tick(panda, x, dx=rng.normal(scale=0.05, size=3))
+        q, _, wrench, target = pressing_tick(panda, x, dx=rng.normal(scale=0.05, size=3))
         cmd = ctrl.step(q, rng.normal(scale=0.5, size=7), wrench, target)
         problem = ctrl.last_problem
         if cmd.status != "qp" or problem is None:
@@ -251,10 +251,10 @@ def test_bad_step_shapes(panda):
         ctrl.step(q[:6], v, wrench, target)
     with pytest.raises(ValueError, match=r"wrench must have shape \(3,\) or \(6,\)"):
         ctrl.step(q, v, wrench[:4], target)
-    with pytest.raises(ValueError, match="target.force must be >= 0"):
+    with pytest.raises(ValueError, match=r"target\.force must be >= 0"):
         ctrl.step(q, v, wrench, hh.Target(position=x, force=-1.0))
     pose = hh.HybridController(panda, surface, task="pose")
-    with pytest.raises(ValueError, match="target.rotation is required"):
+    with pytest.raises(ValueError, match=r"target\.rotation is required"):
         pose.step(q, v, wrench, target)
 
 
