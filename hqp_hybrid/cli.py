@@ -23,8 +23,9 @@ def _time(ctrl: hh.HybridController, tick: tuple, n: int = 2000) -> float:
     return float(np.median(samples)) / 1e3
 
 
-def demo_tick(out=sys.stdout) -> None:
+def demo_tick(out=None) -> None:
     """One Panda tick in contact: QP vs closed form, with and without binding torque limits."""
+    out = sys.stdout if out is None else out
     robot = hh.Robot.load("panda")
     pose = robot.tool_pose(robot.q_home)
     table = hh.Plane(point=pose.translation, normal=(0, 0, 1))
@@ -89,9 +90,10 @@ def demo_tick(out=sys.stdout) -> None:
     )
 
 
-def demo_wipe(out_dir: str = "out", duration: float = 5.0, out=sys.stdout) -> bool:
+def demo_wipe(out_dir: str = "out", duration: float = 5.0, out=None) -> bool:
     """The Panda wipe (scenario ``panda_wipe``) headless: metrics table, ``OUT/panda_wipe.png``.
     Returns whether the run met its targets."""
+    out = sys.stdout if out is None else out
     from pathlib import Path
 
     from hqp_hybrid.sim import run, scenarios
@@ -111,8 +113,9 @@ def demo_wipe(out_dir: str = "out", duration: float = 5.0, out=sys.stdout) -> bo
     return ok
 
 
-def run_scenario(args: argparse.Namespace, out=sys.stdout) -> bool:
+def run_scenario(args: argparse.Namespace, out=None) -> bool:
     """``hqp-hybrid run``: one registered scenario, its metrics table, optional plot/video."""
+    out = sys.stdout if out is None else out
     from hqp_hybrid.sim import run, scenarios
 
     spec = scenarios.get(args.scenario)

@@ -164,3 +164,50 @@ def test_scenario_validates_its_fields() -> None:
         Scenario(duration=0.0)
     with pytest.raises(ValueError, match="task"):
         Scenario(task="wrench")
+
+
+def test_guarded_approach_creeps_over_the_last_millimetres() -> None:
+    scenario = Scenario(
+        approach_height=0.02,
+        approach_speed=0.02,
+        guard_distance=0.003,
+        touchdown_speed=0.004,
+        approach_depth=0.005,
+    )
+    t1, t2, h1 = scenario.approach_profile()
+    assert (t1, h1) == pytest.approx((0.85, 0.003))
+    assert t2 == pytest.approx(0.85 + 0.008 / 0.004)
+    assert scenario.approach_height_at(0.0) == pytest.approx((0.02, 0.02))
+    assert scenario.approach_height_at(0.5) == pytest.approx((0.01, 0.02))
+    assert scenario.approach_height_at(t1 + 0.25) == pytest.approx((0.002, 0.004))
+    assert scenario.approach_height_at(t2 + 1.0) == pytest.approx((-0.005, 0.0))
+    # without a touchdown speed, one speed all the way (the former behaviour)
+    plain = Scenario(approach_height=0.02, approach_speed=0.02, approach_depth=0.005)
+    assert plain.approach_profile()[1] == pytest.approx(0.025 / 0.02)
+    assert plain.approach_height_at(0.9) == pytest.approx((0.002, 0.02))
+
+
+def test_guarded_run_touches_down_at_the_creep_speed() -> None:
+    scenario = Scenario(robot="panda", touchdown_speed=0.004, **SHORT)
+    log = run(scenario, stand_in, progress=False)
+    i = int(np.flatnonzero(log.contact)[0])
+    speed = -np.diff(log.e_n[i - 20 : i - 10]).mean() / 1e-3  # tool-centre φ rate
+    assert speed == pytest.approx(0.004, rel=0.3)
+    assert log.metrics().touchdown_overshoot < 2.0
+
+
+def test_posture_offset_moves_the_controllers_posture_target() -> None:
+    seen = {}
+
+    def factory(robot, surface, scenario):
+        seen["q_posture"] = scenario.q_posture
+        return stand_in(robot, surface, scenario)
+
+    offset = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
+    short = dict(SHORT, duration=0.5)
+    log = run(Scenario(robot="panda", posture_offset=offset, **short), factory, progress=False)
+    np.testing.assert_allclose(seen["q_posture"] - log.q[0], offset)
+    with pytest.raises(ValueError, match="posture_offset"):
+        run(Scenario(robot="panda", posture_offset=np.zeros(3), **short), factory, progress=False)
+    with pytest.raises(ValueError, match="touchdown_speed"):
+        Scenario(touchdown_speed=0.0)
