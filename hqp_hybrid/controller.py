@@ -337,11 +337,10 @@ class HybridController:
     ) -> Command:
         form = self.formulation
         contact = ref.normal is not None
-        x_cf = form.point(tau_cf, state, ref)
         self.last_problem = self.last_solution = None
-        if self.fast_path and form.evaluate(x_cf, state, ref, bounds).violation() <= 0.0:
-            f_cmd = form.contact_force(x_cf, state, ref)
-            return self._finish(tau_cf, ref, "fast_path", (), (), None, 0, f_cmd)
+        if self.fast_path and self._closed_form_feasible(tau_cf, state, ref, bounds):
+            return self._finish(tau_cf, ref, "fast_path", (), (), None, 0, ref.f_star)
+        x_cf = form.point(tau_cf, state, ref)
         problem = form.build(state, ref, bounds, self.weights)
         result = self._solvers[contact].solve(problem)
         self.last_problem, self.last_solution = problem, result.x
@@ -359,9 +358,8 @@ class HybridController:
             )
         x = result.x
         tau = form.torque(x, state, ref)
-        evaluation = form.evaluate(x, state, ref, bounds)
-        active = evaluation.active()
-        degraded, residuals = self._degraded(problem, x, x_cf)
+        active = tuple(name for name in result.active if name)
+        degraded, residuals = self._degraded(problem, result.level_residuals, x_cf)
         f_cmd = form.contact_force(x, state, ref)
         # the unilateral and max-force bounds are part of the design, not a shortfall
         f_reachable = min(
@@ -388,18 +386,35 @@ class HybridController:
             tau, ref, "qp", active, degraded, fault, result.iterations, f_cmd, residuals
         )
 
+    def _closed_form_feasible(
+        self, tau_cf: np.ndarray, state: RobotState, ref: Reference, bounds: Bounds
+    ) -> bool:
+        """Whether the closed form meets every inequality (then it is the QP's optimum)."""
+        if (tau_cf < bounds.tau_lo).any() or (tau_cf > bounds.tau_hi).any():
+            return False
+        if ref.normal is not None and (
+            ref.f_star < 0.0 or (self.max_force is not None and ref.f_star > self.max_force)
+        ):
+            return False
+        if self.joint_limits:
+            evaluation = self.formulation.evaluate(
+                self.formulation.point(tau_cf, state, ref), state, ref, bounds
+            )
+            return evaluation.violation() <= 0.0
+        return True
+
     @staticmethod
     def _degraded(
-        problem: Problem, x: np.ndarray, x_cf: np.ndarray
+        problem: Problem, residuals_x: tuple[float, ...], x_cf: np.ndarray
     ) -> tuple[tuple[str, ...], dict[str, float]]:
-        """Levels whose residual at x exceeds the closed form's residual at x_cf."""
+        """Levels whose residual at the solution exceeds the closed form's residual at x_cf
+        by more than 1e-6 (1 + ‖b‖) (the closed form's residual is computed only then)."""
         degraded = []
         residuals = {}
-        for level in problem.levels:
-            r = float(np.linalg.norm(level.A @ x - level.b))
-            r_cf = float(np.linalg.norm(level.A @ x_cf - level.b))
+        for level, r in zip(problem.levels, residuals_x, strict=True):
             residuals[level.name] = r
-            if r > r_cf + 1e-6 * (1.0 + float(np.linalg.norm(level.b))):
+            tol = 1e-6 * (1.0 + float(np.linalg.norm(level.b)))
+            if r > tol and r > float(np.linalg.norm(level.A @ x_cf - level.b)) + tol:
                 degraded.append(level.name)
         return tuple(degraded), residuals
 

@@ -34,8 +34,7 @@ class QPD(Formulation):
     ) -> None:
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
-        self._free_names = [f"qdd[{i}]" for i in range(n)]
-        self._contact_names = [*self._free_names, "f"]
+        self._no_names = [("", "")] * n
 
     def dims(self, contact: bool) -> Dims:
         rows = {
@@ -102,9 +101,17 @@ class QPD(Formulation):
             u=bounds.tau_hi - tau_b,
             lb=lb,
             ub=ub,
-            ineq_names=[f"tau[{i}]" for i in range(n)],
-            bound_names=self._contact_names if contact else self._free_names,
+            ineq_names=list(zip(bounds.tau_lo_names, bounds.tau_hi_names, strict=True)),
+            bound_names=self._bound_names(bounds, contact),
         )
+
+    def _bound_names(self, bounds: Bounds, contact: bool) -> list[tuple[str, str]]:
+        names = (
+            list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
+            if self.joint_limits
+            else self._no_names
+        )
+        return [*names, ("f_n>=0", "f_max")] if contact else names
 
     def torque(self, x: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
         tau = state.M @ x[: self.n] + self._bias_torque(state, ref)

@@ -39,7 +39,7 @@ class QPK(Formulation):
     ) -> None:
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
-        self._names_tau = [f"tau[{i}]" for i in range(n)]
+        self._cache: tuple[RobotState, np.ndarray] | None = None
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
@@ -48,7 +48,10 @@ class QPK(Formulation):
         return Dims(self.n, self.level_rows(rows), 0, n_ineq)
 
     def _wrench_map(self, state: RobotState) -> np.ndarray:
-        return np.linalg.solve(state.J @ state.J.T, state.J)
+        """W = (J Jᵀ)⁻¹ J, computed once per tick's state."""
+        if self._cache is None or self._cache[0] is not state:  # holds state: no id reuse
+            self._cache = (state, np.linalg.solve(state.J @ state.J.T, state.J))
+        return self._cache[1]
 
     def build(
         self, state: RobotState, ref: Reference, bounds: Bounds, weights: dict[str, float]
@@ -60,7 +63,7 @@ class QPK(Formulation):
         rows_c: list[np.ndarray] = []
         lo: list[np.ndarray] = []
         hi: list[np.ndarray] = []
-        names: list[str] = []
+        names: list[tuple[str, str]] = []
         if ref.normal is not None:
             a_n = ref.nu @ W
             levels["force"] = (a_n[None, :], np.array([ref.nu @ Wh - ref.f_star]))
@@ -68,7 +71,7 @@ class QPK(Formulation):
             f_max = np.inf if bounds.max_force is None else bounds.max_force
             lo.append(np.array([ref.nu @ Wh - f_max]))
             hi.append(np.array([ref.nu @ Wh]))
-            names.append("contact_force")
+            names.append(("f_max", "f_n>=0"))  # νᵀWτ low: pushing hard; high: pulling
         Tt = ref.T.T
         levels["motion"] = (Tt @ W, Tt @ (Wh + F_cmd))
         if self.n > self.m:
@@ -79,7 +82,7 @@ class QPK(Formulation):
             rows_c.append(state.M_inv)
             lo.append(bounds.qdd_lo + offset)
             hi.append(bounds.qdd_hi + offset)
-            names.extend(f"qdd[{i}]" for i in range(self.n))
+            names.extend(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
         n_in = sum(r.shape[0] for r in rows_c)
         C = np.vstack(rows_c) if rows_c else np.zeros((0, self.n))
         return Problem(
@@ -92,7 +95,7 @@ class QPK(Formulation):
             lb=bounds.tau_lo,
             ub=bounds.tau_hi,
             ineq_names=names,
-            bound_names=self._names_tau,
+            bound_names=list(zip(bounds.tau_lo_names, bounds.tau_hi_names, strict=True)),
         )
 
     def torque(self, x: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:
