@@ -196,3 +196,11 @@ def test_unknown_scenario_names_the_known_ones() -> None:
         from hqp_hybrid.cli import main
 
         main(["run", "kuka_wipe"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", scenarios.names())
+def test_full_length_scenario_meets_its_targets(name) -> None:
+    spec = scenarios.get(name)
+    log = run(spec.build(), progress=False)
+    assert spec.targets.failures(log.metrics()) == [], str(log.metrics())
