@@ -116,7 +116,8 @@ ramp; "targets" are those of issue 3 (the μ = 0.5 and xArm7 rows: 2× looser; l
   (joints 1 and 3 by {diff.joint_max[0]:.2f} and {diff.joint_max[2]:.2f} rad) while the tool
   trajectory differs by at most {diff.tool_max_um:.1f} µm (RMS {diff.tool_rms_um:.1f} µm) and
   the normal force by {diff.force_max:.3f} N.
-- **xArm7 on a sphere** (r = 0.2 m): the force error is a bias ({xarm_bias:+.3f} N mean). The
+- **xArm7 on a sphere** (r = 0.2 m, the normal turns by up to 25° along the path): the
+  force error is a bias ({xarm_bias:+.3f} N mean). The
   laws select the motion with S_p = I − ννᵀ, which drops the normal (centripetal) part of the
   desired acceleration that a curved path needs, so the surface has to supply it; the force loop
   halves that (k_f = 1). Keeping the normal part of ẍ_d in law D cut this case to 0.020 N and

@@ -4,7 +4,7 @@
 =====================  =========================================================================
 ``panda_wipe``         Panda, 6-D pose task, 10 N on a table, 5 cm circle at 0.5 Hz, μ = 0.2
 ``panda_wipe_mu05``    the same with μ = 0.5 (targets 2× looser)
-``xarm7_sphere``       xArm7 polishing a sphere of radius 0.2 m (the normal turns by up to 14°
+``xarm7_sphere``       xArm7 polishing a sphere of radius 0.2 m (the normal turns by up to 25°
                        along the path; targets 2× looser)
 ``panda_posture``      ``panda_wipe`` with the posture target moved (elbow out, null space)
 =====================  =========================================================================
