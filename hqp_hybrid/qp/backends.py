@@ -82,6 +82,8 @@ class QPBackend(ABC):
     needs_pd: ClassVar[bool] = True
     #: Polish levels by default (backends whose stopping test is a residual tolerance).
     polish_default: ClassVar[bool] = False
+    #: The backend uses the primal guess ``z0`` (else the caller need not compute it).
+    uses_primal_start: ClassVar[bool] = True
 
     def __init__(self, n: int, m: int, max_iter: int, eps: float) -> None:
         self.n = n
@@ -110,8 +112,9 @@ class QPBackend(ABC):
         H, G, lo, hi, z = self._last
         return self.solve(H, g, G, lo, hi, z)
 
-    def _remember(self, H: FloatArray, G: FloatArray, lo: FloatArray, hi: FloatArray,
-                  z: FloatArray | None) -> None:
+    def _remember(
+        self, H: FloatArray, G: FloatArray, lo: FloatArray, hi: FloatArray, z: FloatArray | None
+    ) -> None:
         self._last = (H, G, lo, hi, z)
 
 
@@ -135,6 +138,7 @@ class DaqpBackend(QPBackend):
 
     name = "daqp"
     needs_pd = True
+    uses_primal_start = False  # warm-started from its own previous active set
 
     def __init__(self, n: int, m: int, max_iter: int, eps: float) -> None:
         super().__init__(n, m, max_iter, eps)
@@ -328,9 +332,14 @@ class QpsolversBackend(QPBackend):
         """Tolerance options of the solvers we know (qpsolvers' defaults are loose: its
         ProxQP stops at eps_abs = 1e-3); other solvers get their own defaults."""
         if solver == "proxqp":
-            return {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max_iter,
-                    "check_duality_gap": True, "eps_duality_gap_abs": eps,
-                    "eps_duality_gap_rel": 0.0}  # (its one-shot solve takes no eps_primal_inf)
+            return {
+                "eps_abs": eps,
+                "eps_rel": 0.0,
+                "max_iter": max_iter,
+                "check_duality_gap": True,
+                "eps_duality_gap_abs": eps,
+                "eps_duality_gap_rel": 0.0,
+            }  # (its one-shot solve takes no eps_primal_inf)
         if solver == "osqp":
             return {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max_iter, "polish": True}
         if solver == "daqp":
@@ -347,7 +356,8 @@ class QpsolversBackend(QPBackend):
         self._remember(H, G, lo, hi, None)
         try:
             sol = qpsolvers.solve_problem(  # type: ignore[attr-defined]
-                problem, solver=self.solver, initvals=z0, **self._options)
+                problem, solver=self.solver, initvals=z0, **self._options
+            )
         except Exception:  # the backends raise a variety of errors on infeasible data
             return BackendResult(None, "failed", 0, None)
         if not sol.found or sol.x is None:
@@ -356,7 +366,7 @@ class QpsolversBackend(QPBackend):
         if sol.z is not None and h.size:
             zu = np.asarray(sol.z)
             duals[up] += zu[: int(up.sum())]
-            duals[low] -= zu[int(up.sum()):]
+            duals[low] -= zu[int(up.sum()) :]
         return BackendResult(np.asarray(sol.x, dtype=float), "solved", 0, duals)
 
 

@@ -121,12 +121,13 @@ class Reduction:
     the hard rows; only then are the bounds of later levels clamped around it.
     """
 
-    __slots__ = ("Z", "feasible", "pinned", "x")
+    __slots__ = ("Z", "any_pinned", "feasible", "pinned", "x")
 
     def __init__(self, x: FloatArray, Z: FloatArray, m: int) -> None:
         self.x = x
         self.Z = Z
         self.pinned = np.zeros(m, dtype=bool)
+        self.any_pinned = False
         self.feasible = False
 
 
@@ -150,7 +151,12 @@ def _svd(M: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
 
 
 def _rank(S: FloatArray, rank_tol: float) -> int:
-    return int(np.count_nonzero(S > rank_tol * max(float(S[0]), _TINY))) if S.size else 0
+    if not S.size:
+        return 0
+    thr = rank_tol * max(float(S[0]), _TINY)
+    if float(S[-1]) > thr:  # S is sorted: full rank, the common case
+        return S.size
+    return int(np.count_nonzero(S > thr))
 
 
 def initial_reduction(
@@ -168,9 +174,10 @@ def initial_reduction(
     U, S, Vt = svd
     rank = _rank(S, settings.rank_tol)
     x0 = Vt[:rank].T @ ((U[:, :rank].T @ e) / S[:rank])
-    scale = 1.0 + float(np.abs(e).max()) + float(np.abs(E).max() * np.abs(x0).max())
-    if float(np.abs(E @ x0 - e).max()) > settings.feas_tol * scale:
-        return None
+    if rank < E.shape[0]:  # dependent rows: E x = e may have no solution
+        scale = 1.0 + float(np.abs(e).max()) + float(np.abs(E).max() * np.abs(x0).max())
+        if float(np.abs(E @ x0 - e).max()) > settings.feas_tol * scale:
+            return None
     return Reduction(x0, np.ascontiguousarray(Vt[rank:].T), m)
 
 
@@ -178,15 +185,16 @@ def _reduced_rows(
     red: Reduction, hard: HardRows, settings: CascadeSettings
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Rows of the level QP in z: (G, lo, hi, dead) with unit-norm live rows."""
-    G = hard.G0 @ red.Z
-    limits = hard.limits - hard.G0 @ red.x  # (2, m): lower, upper
+    G = np.dot(hard.G0, red.Z)
+    limits = hard.limits - np.dot(hard.G0, red.x)  # (2, m): lower, upper
     lo, hi = limits[0], limits[1]
     if red.feasible:
         np.minimum(lo, 0.0, out=lo)
         np.maximum(hi, 0.0, out=hi)
-    nr = np.sqrt(np.add.reduce(G * G, axis=1))
+    nr = np.sqrt(np.einsum("ij,ij->i", G, G))
     dead = nr <= settings.rank_tol * hard.row_norms
-    dead |= red.pinned
+    if red.any_pinned:
+        dead |= red.pinned
     if dead.any():
         nr[dead] = 1.0
         G /= nr[:, None]
@@ -230,21 +238,24 @@ def solve_level(
     d = red.Z.shape[1]
     if d == 0 or A.shape[0] == 0:
         return LevelOutcome("skipped", 0)
-    AZ = A @ red.Z
-    H = AZ.T @ AZ
-    s = float(H.diagonal().max())
+    AZ = np.dot(A, red.Z)
+    H = np.dot(AZ.T, AZ)
+    s = float(H.max())  # = max diag(H): |H_ij| ≤ √(H_ii H_jj) for a Gram matrix
     if not s > settings.rank_tol**2 * float(np.vdot(A, A)):
         # the level has no influence left on the free directions: nothing to optimise
         return LevelOutcome("skipped", 0)
     inv_s = 1.0 / s
     H *= inv_s
-    g = AZ.T @ (A @ red.x - b)
+    g = np.dot(AZ.T, np.dot(A, red.x) - b)
     g *= inv_s
     eps = settings.regularization if (backend.needs_pd or settings.regularize_all) else 0.0
     polish = backend.polish_default if settings.polish is None else settings.polish
-    AZn = AZ * np.sqrt(inv_s)
+    AZ *= math.sqrt(inv_s)
+    AZn = AZ
     G, lo, hi, dead = _reduced_rows(red, hard, settings)
-    z0 = None if warm_x is None else red.Z.T @ (warm_x - red.x)
+    z0 = None
+    if warm_x is not None and backend.uses_primal_start:
+        z0 = np.dot(red.Z.T, warm_x - red.x)
     svd = _svd(AZn)
     if svd is None:  # not expected with finite data
         return LevelOutcome("failed", 0)
@@ -258,8 +269,7 @@ def solve_level(
         Mk = None if M is None else M * 1e3**attempt
         out = backend.solve(H if Mk is None else H + Mk, g, G, lo, hi, z0)
         iterations += out.iterations
-        if out.z is not None and (out.status == "solved" or (
-                polish and out.status == "max_iter")):
+        if out.z is not None and (out.status == "solved" or (polish and out.status == "max_iter")):
             break
         if out.status == "max_iter":
             return LevelOutcome(out.status, iterations)  # more regularisation won't help
@@ -300,7 +310,7 @@ def solve_level(
         return LevelOutcome("failed", iterations)
     # the hard rows are checked by the caller on the final x (and walked back from there
     # if needed), not here: one check per solve instead of one per level
-    red.x = red.x + red.Z @ z
+    red.x = red.x + np.dot(red.Z, z)
     red.feasible = True
     if reduce_after:
         _shrink(red, AZn, svd, rank, G, g, duals, dead, settings)
@@ -308,7 +318,10 @@ def solve_level(
 
 
 def _regulariser(
-    svd: tuple[FloatArray, FloatArray, FloatArray], rank: int, d: int, eps: float,
+    svd: tuple[FloatArray, FloatArray, FloatArray],
+    rank: int,
+    d: int,
+    eps: float,
     settings: CascadeSettings,
 ) -> tuple[FloatArray | None, float]:
     """M = V diag(m) Vᵀ making H + M ≻ 0, and the bias contraction ρ it implies.
@@ -321,13 +334,16 @@ def _regulariser(
     direction the solve is exact at once. ``None`` when H ≻ 0 needs no help.
     """
     _, S, Vt = svd
-    weak = S[:rank] * S[:rank] < 1e3 * eps
-    if rank == d and not weak.any():
+    # S is sorted: there is a weak direction iff the smallest nonzero one is weak
+    any_weak = rank > 0 and float(S[rank - 1]) ** 2 < 1e3 * eps
+    if rank == d and not any_weak:
         return None, 0.0
     Vn = Vt[rank:]
-    M = settings.null_regularization * (Vn.T @ Vn)
+    M = np.dot(Vn.T, Vn)
+    M *= settings.null_regularization
     rho = 0.0
-    if weak.any():
+    if any_weak:
+        weak = S[:rank] * S[:rank] < 1e3 * eps
         Vw = Vt[:rank][weak]
         M += eps * (Vw.T @ Vw)
         rho = float(eps / (float((S[:rank][weak] ** 2).min()) + eps))
@@ -407,8 +423,18 @@ def polish_level(
         per row, 0 for free rows), or the input z, False and None.
     """
     if duals is None:
-        return _kkt_polish(H, g, G, lo, hi, np.zeros(G.shape[0], dtype=bool), hi,
-                           np.zeros(G.shape[0], dtype=bool), z, tol)
+        return _kkt_polish(
+            H,
+            g,
+            G,
+            lo,
+            hi,
+            np.zeros(G.shape[0], dtype=bool),
+            hi,
+            np.zeros(G.shape[0], dtype=bool),
+            z,
+            tol,
+        )
     # side: the limit nearer to G z (a tiny multiplier of the wrong sign must not select
     # an infinite limit); rows with a negligible multiplier are left free
     Gz = G @ z
@@ -464,12 +490,15 @@ def _kkt_polish(
     else:
         return z, False, None
     if not np.isfinite(zp).all() or float(np.abs(residual).max()) > tol * (
-            1.0 + float(np.abs(g).max())):
+        1.0 + float(np.abs(g).max())
+    ):
         return z, False, None
     Gz = G @ zp
     with np.errstate(invalid="ignore"):
-        ok = bool(np.all(Gz <= hi + tol * (1.0 + np.abs(hi)))
-                  and np.all(Gz >= lo - tol * (1.0 + np.abs(lo))))
+        ok = bool(
+            np.all(Gz <= hi + tol * (1.0 + np.abs(hi)))
+            and np.all(Gz >= lo - tol * (1.0 + np.abs(lo)))
+        )
     if not ok:
         return z, False, None
     duals = np.zeros(G.shape[0])
@@ -498,12 +527,13 @@ def _shrink(
         strong = (np.abs(duals) > thr) & ~dead
         if strong.any():
             red.pinned |= strong
+            red.any_pinned = True
             svd2 = _svd(np.vstack([AZn, G[strong]]))
             if svd2 is None:  # not expected with finite data; keep every direction free
                 return
             Vt = svd2[2]
             rank = _rank(svd2[1], settings.rank_tol)
-    red.Z = red.Z @ Vt[rank:].T
+    red.Z = np.dot(red.Z, Vt[rank:].T)
 
 
 def _feasibility(

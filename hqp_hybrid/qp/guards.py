@@ -150,8 +150,7 @@ def _matrix(value: object, rows: int, n: int, what: object) -> FloatArray:
     return arr
 
 
-def _vector(value: object, rows: int, what: object, fill: FloatArray | None = None
-            ) -> FloatArray:
+def _vector(value: object, rows: int, what: object, fill: FloatArray | None = None) -> FloatArray:
     if value is None:
         if fill is not None:
             return fill
@@ -196,6 +195,9 @@ def validate(
             f"problem.levels has {len(levels)} levels, the solver was built with "
             f"level_rows={list(level_rows)}"
         )
+    fast = _validate_fast(problem, n_var, level_rows, n_eq, n_ineq)
+    if fast is not None:
+        return fast
     As, bs, ws = [], [], []
     for k, (lev, r) in enumerate(zip(levels, level_rows, strict=True)):
         As.append(_matrix(lev.A, r, n_var, _Field("A", k, lev.name)))
@@ -214,6 +216,72 @@ def validate(
         raise ValueError(f"bound_names has {len(problem.bound_names)} names, expected {n_var}")
     bad = _bad_values(As, bs, ws, levels, E, e, C, l, u, lb, ub)
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, bad)
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _exact(value: object, shape: tuple[int, ...]) -> bool:
+    """``value`` is already a float64 array of ``shape`` (nothing to convert)."""
+    return type(value) is np.ndarray and value.dtype is _F64 and value.shape == shape
+
+
+def _validate_fast(
+    problem: Problem, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int
+) -> Checked | None:
+    """The common case of :func:`validate` in a few operations, or ``None``.
+
+    Applies when every given array is already a float64 array of the solver's shape,
+    every number is finite (one reduction per array: NaN and ±inf propagate into the
+    sum), every weight is finite and ≥ 0 and every lower limit is ≤ its upper one;
+    anything else (conversion, a shape to report, a message to write) is left to the
+    full path, which gives the same answer.
+    """
+    As, bs, ws = [], [], []
+    total = 0.0
+    for lev, r in zip(problem.levels, level_rows, strict=True):
+        A, b, w = lev.A, lev.b, lev.weight
+        if not (_exact(A, (r, n_var)) and _exact(b, (r,))):
+            return None
+        w = float(w)
+        if not (w >= 0.0 and w < math.inf):
+            return None
+        total += A.sum() + b.sum()
+        As.append(A)
+        bs.append(b)
+        ws.append(w)
+    E, e, C = problem.E, problem.e, problem.C
+    if E is None and e is None and n_eq == 0:
+        E, e = constant((0, n_var), 0.0), constant((0,), 0.0)
+    elif not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
+        return None
+    else:
+        total += E.sum() + e.sum()
+    if C is None and n_ineq == 0:
+        C = constant((0, n_var), 0.0)
+    elif not _exact(C, (n_ineq, n_var)):
+        return None
+    else:
+        total += C.sum()
+    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
+    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
+        if value is not None and not _exact(value, (rows,)):
+            return None
+    if not math.isfinite(total):
+        return None
+    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+        return None
+    if problem.bound_names is not None and len(problem.bound_names) != n_var:
+        return None
+    l = constant((n_ineq,), -np.inf) if l is None else l  # noqa: E741
+    u = constant((n_ineq,), np.inf) if u is None else u
+    lb = constant((n_var,), -np.inf) if lb is None else lb
+    ub = constant((n_var,), np.inf) if ub is None else ub
+    for lo, hi in ((l, u), (lb, ub)):
+        # NaN fails every comparison, so this also catches NaN limits
+        if lo.size and not ((lo <= hi).all() and lo.max() < np.inf and hi.min() > -np.inf):
+            return None
+    return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, None)
 
 
 def _finite(arr: FloatArray) -> bool:

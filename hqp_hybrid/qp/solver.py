@@ -9,6 +9,7 @@ programming error).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -34,7 +35,7 @@ MODES: tuple[str, ...] = ("strict", "weighted")
 
 
 def _norm(v: FloatArray) -> float:
-    return float(np.sqrt(v @ v))
+    return math.sqrt(float(np.dot(v, v)))
 
 
 class HierarchicalSolver:
@@ -110,8 +111,10 @@ class HierarchicalSolver:
         self.active_tol = float(active_tol)
         self.warm_start = bool(warm_start)
         self.settings = CascadeSettings(
-            regularization=float(regularization), refine_iter=int(refine_iter),
-            feas_tol=float(feas_tol))
+            regularization=float(regularization),
+            refine_iter=int(refine_iter),
+            feas_tol=float(feas_tol),
+        )
         m = self.n_ineq + self.n_var
         n_slots = len(rows) if mode == "strict" else 1
         self._backends: list[QPBackend] = [
@@ -121,8 +124,9 @@ class HierarchicalSolver:
         self.backend = self._backends[0].name
         # hard rows [C; I]: the identity block is written once, C every solve
         self._G0 = np.zeros((m, self.n_var))
-        self._G0[self.n_ineq:] = np.eye(self.n_var)
+        self._G0[self.n_ineq :] = np.eye(self.n_var)
         self._row_norms = np.ones(m)
+        self._limits = np.empty((2, m))
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
         self._default_bounds = tuple(f"x[{i}]" for i in range(self.n_var))
         self._warm: list[FloatArray | None] = [None] * n_slots
@@ -144,9 +148,9 @@ class HierarchicalSolver:
         G0, norms, p = self._G0, self._row_norms, self.n_ineq
         if p:
             G0[:p] = chk.C
-            norms[:p] = np.sqrt(np.add.reduce(chk.C * chk.C, axis=1))
+            np.sqrt(np.einsum("ij,ij->i", chk.C, chk.C), out=norms[:p])
             np.maximum(norms[:p], 1e-300, out=norms[:p])
-        limits = np.empty((2, G0.shape[0]))
+        limits = self._limits  # (HardRows keeps a view only for this call)
         limits[0, :p] = chk.l
         limits[0, p:] = chk.lb
         limits[1, :p] = chk.u
@@ -161,8 +165,15 @@ class HierarchicalSolver:
             last = max((k for k, r in enumerate(self.level_rows) if r > 0), default=-1)
             for k in range(n_levels):
                 out = solve_level(
-                    red, chk.A[k], chk.b[k], hard, self._backends[k], self.settings,
-                    reduce_after=k < last, warm_x=self._warm[k] if self.warm_start else None)
+                    red,
+                    chk.A[k],
+                    chk.b[k],
+                    hard,
+                    self._backends[k],
+                    self.settings,
+                    reduce_after=k < last,
+                    warm_x=self._warm[k] if self.warm_start else None,
+                )
                 iterations += out.iterations
                 if out.status not in ("solved", "skipped"):
                     status = out.status
@@ -172,8 +183,16 @@ class HierarchicalSolver:
                     self._warm[k] = red.x
                     history.append((solved, red.x))
         else:
-            out = solve_weighted(red, chk.A, chk.b, chk.weights, hard, self._backends[0],
-                                 self.settings, self._warm[0] if self.warm_start else None)
+            out = solve_weighted(
+                red,
+                chk.A,
+                chk.b,
+                chk.weights,
+                hard,
+                self._backends[0],
+                self.settings,
+                self._warm[0] if self.warm_start else None,
+            )
             iterations += out.iterations
             if out.status in ("solved", "skipped"):
                 solved = n_levels
@@ -185,8 +204,9 @@ class HierarchicalSolver:
             feas = ensure_feasible(red, hard, self._backends[-1], self.settings)
             iterations += feas.iterations
             if feas.status != "skipped":
-                return self._result(None, status if status != "solved" else feas.status,
-                                    chk, 0, (), iterations)
+                return self._result(
+                    None, status if status != "solved" else feas.status, chk, 0, (), iterations
+                )
             history.append((solved, red.x))
         x = self._accept(history, hard, chk)
         if x is None:
@@ -198,8 +218,9 @@ class HierarchicalSolver:
         active = active_rows(x, hard, names, self.active_tol)
         return self._result(x, status, chk, solved, active, iterations)
 
-    def _accept(self, history: list[tuple[int, FloatArray]], hard: HardRows,
-                chk: Checked) -> FloatArray | None:
+    def _accept(
+        self, history: list[tuple[int, FloatArray]], hard: HardRows, chk: Checked
+    ) -> FloatArray | None:
         """The last x of ``history`` that passes the output check (finite, hard rows)."""
         tol = self.settings.feas_tol
         for _, x in reversed(history):
@@ -209,8 +230,7 @@ class HierarchicalSolver:
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
         ineq = self._default_ineq if problem.ineq_names is None else tuple(problem.ineq_names)
-        bounds = self._default_bounds if problem.bound_names is None else tuple(
-            problem.bound_names)
+        bounds = self._default_bounds if problem.bound_names is None else tuple(problem.bound_names)
         return ineq + bounds
 
     def _result(
