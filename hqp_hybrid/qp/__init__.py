@@ -1,11 +1,11 @@
 """Hierarchical least-squares QP layer: strict cascade or weighted, one backend API.
 
-    from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, QPResult
+from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, QPResult
 
-    solver = HierarchicalSolver(n_var=N, level_rows=[r1, r2, r3], n_eq=k, n_ineq=p,
-                                mode="strict", backend="daqp")
-    res = solver.solve(Problem(levels=[Level("force", A1, b1), ...], E=E, e=e,
-                               C=C, l=l, u=u, lb=lb, ub=ub))
+solver = HierarchicalSolver(n_var=N, level_rows=[r1, r2, r3], n_eq=k, n_ineq=p,
+                            mode="strict", backend="daqp")
+res = solver.solve(Problem(levels=[Level("force", A1, b1), ...], E=E, e=e,
+                           C=C, l=l, u=u, lb=lb, ub=ub))
 """
 
 from hqp_hybrid.qp.backends import backend_names, make_backend

@@ -55,7 +55,7 @@ class HardRows:
             return False
         if self.G0.shape[0] == 0:
             return True
-        v = self.G0 @ x
+        v = np.dot(self.G0, x)
         return not bool((np.maximum(self.lo0 - v, v - self.hi0) > tol * (1.0 + np.abs(v))).any())
 
 
@@ -72,6 +72,9 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
     """Largest scaled residual |E x − e| / (1 + |e_i| + ‖E_i‖∞ ‖x‖∞)."""
     if E.shape[0] == 0:
         return 0.0
+    raw = float(np.abs(np.dot(E, x) - e).max())
+    if raw <= 1e-12:  # every scale is ≥ 1: the scaled residual is below raw
+        return raw
     scale = 1.0 + np.abs(e) + np.abs(E).max(axis=1) * float(np.abs(x).max())
     return float((np.abs(E @ x - e) / scale).max())
 
@@ -86,12 +89,17 @@ def active_rows(
     """
     if hard.G0.shape[0] == 0:
         return ()
-    v = hard.G0 @ x
-    band = tol * (1.0 + np.abs(v))
+    v = np.dot(hard.G0, x)
+    band = np.abs(v)
+    band += 1.0
+    band *= tol
     at_hi = v >= hard.hi0 - band
     at_lo = v <= hard.lo0 + band
+    rows = np.flatnonzero(at_hi | at_lo)
+    if not rows.size:
+        return ()
     out: list[str] = []
-    for i in np.flatnonzero(at_hi | at_lo):
+    for i in rows:
         name = names[i]
         if isinstance(name, tuple):
             if at_lo[i]:
@@ -219,6 +227,8 @@ def validate(
 
 
 _F64 = np.dtype(np.float64)
+_SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
+_ALL, _LE = np.logical_and.reduce, np.less_equal
 
 
 def _exact(value: object, shape: tuple[int, ...]) -> bool:
@@ -246,7 +256,7 @@ def _validate_fast(
         w = float(w)
         if not (w >= 0.0 and w < math.inf):
             return None
-        total += A.sum() + b.sum()
+        total += _SUM(A, None) + _SUM(b, None)
         As.append(A)
         bs.append(b)
         ws.append(w)
@@ -256,13 +266,13 @@ def _validate_fast(
     elif not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
         return None
     else:
-        total += E.sum() + e.sum()
+        total += _SUM(E, None) + _SUM(e, None)
     if C is None and n_ineq == 0:
         C = constant((0, n_var), 0.0)
     elif not _exact(C, (n_ineq, n_var)):
         return None
     else:
-        total += C.sum()
+        total += _SUM(C, None)
     l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
     for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
         if value is not None and not _exact(value, (rows,)):
@@ -279,7 +289,7 @@ def _validate_fast(
     ub = constant((n_var,), np.inf) if ub is None else ub
     for lo, hi in ((l, u), (lb, ub)):
         # NaN fails every comparison, so this also catches NaN limits
-        if lo.size and not ((lo <= hi).all() and lo.max() < np.inf and hi.min() > -np.inf):
+        if lo.size and not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
             return None
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, None)
 
