@@ -19,5 +19,5 @@ def test_readme_tick_example_runs(capsys):
 
 
 def test_readme_starts_with_the_two_commands():
-    head = README.read_text().split("## ")[1]
+    head = README.read_text().split("\n## ")[0]
     assert "make demo" in head and "make test" in head
