@@ -29,6 +29,7 @@ from hqp_hybrid.qp.guards import (
     validate,
 )
 from hqp_hybrid.qp.problem import FloatArray, Problem, QPResult, RowName
+from hqp_hybrid.qp.unconstrained import equality_solution, satisfies
 from hqp_hybrid.qp.weighted import solve_weighted
 
 MODES: tuple[str, ...] = ("strict", "weighted")
@@ -59,6 +60,10 @@ class HierarchicalSolver:
         active_tol: A row is reported in ``active`` when within active_tol ·
             max(1, |limit|) of a limit.
         warm_start: Warm-start each level from the previous call.
+        equality_first: Start like a primal active-set method with an empty working set:
+            solve the hierarchy with its equalities only (:mod:`~hqp_hybrid.qp.unconstrained`)
+            and return that point when it meets every inequality (it is then the optimum);
+            otherwise run the cascade. ``False`` always runs the backend's cascade.
 
     Raises:
         ValueError: an argument is out of range (the message names it).
@@ -81,6 +86,7 @@ class HierarchicalSolver:
         feas_tol: float = 1e-6,
         active_tol: float = 1e-9,
         warm_start: bool = True,
+        equality_first: bool = True,
     ) -> None:
         if int(n_var) != n_var or n_var < 1:
             raise ValueError(f"n_var must be a positive integer, got {n_var!r}")
@@ -110,6 +116,7 @@ class HierarchicalSolver:
         self.eps = float(eps)
         self.active_tol = float(active_tol)
         self.warm_start = bool(warm_start)
+        self.equality_first = bool(equality_first)
         self.settings = CascadeSettings(
             regularization=float(regularization),
             refine_iter=int(refine_iter),
@@ -156,6 +163,18 @@ class HierarchicalSolver:
         limits[1, :p] = chk.u
         limits[1, p:] = chk.ub
         hard = HardRows(G0, limits, norms)
+        if self.equality_first:  # active-set start with an empty working set
+            x = equality_solution(chk.E, chk.e, chk.A, chk.b, chk.weights, self.mode == "strict")
+            if (
+                x is not None
+                and satisfies(x, chk.C, chk.l, chk.u, chk.lb, chk.ub)
+                and (
+                    not chk.E.shape[0]
+                    or np.abs(chk.E @ x - chk.e).max() <= 1e-9 * (1.0 + np.abs(chk.e).max())
+                )
+            ):
+                active = active_rows(x, hard, self._names(problem), self.active_tol)
+                return self._result(x, "solved", chk, n_levels, active, 0)
         red = initial_reduction(chk.E, chk.e, self.n_var, G0.shape[0], self.settings)
         if red is None:
             return self._result(None, "infeasible", chk, 0, (), 0)

@@ -1,0 +1,98 @@
+r"""The first step of an active-set solve: the hierarchy with no inequality in its working set.
+
+A primal active-set method starts from a working set; with the empty one, the hierarchy
+reduces to equality-constrained least squares, solved exactly by the null-space recursion
+
+    x₀ = E⁺ e,   Z₀ = null(E)
+    z_k = (A_k Z_{k−1})⁺ (b_k − A_k x_{k−1}),   x_k = x_{k−1} + Z_{k−1} z_k,
+    Z_k = Z_{k−1} null(A_k Z_{k−1})                                        (strict)
+
+or, weighted, one least-squares problem in z over the stacked √w_k A_k Z₀. Each pseudo-inverse
+is the minimum-norm one (SVD), which is also what the cascade converges to in directions no
+level determines. If that point satisfies every inequality, it is the constrained problem's
+lexicographic optimum too (the feasible set only shrank), and the solve stops there: no
+backend call. Otherwise the caller runs the full cascade. This is what makes a tick in which
+nothing binds cost a few SVDs instead of one QP per level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack
+
+from hqp_hybrid.qp.problem import FloatArray
+
+_RANK_TOL = 1e-10
+
+
+def _lstsq_null(
+    M: FloatArray, r: FloatArray, need_null: bool
+) -> tuple[FloatArray, FloatArray | None] | None:
+    """Minimum-norm z minimising ‖M z − r‖ and an orthonormal basis of null(M) (columns)."""
+    U, S, Vt, info = lapack.dgesvd(M)
+    if info != 0:
+        return None
+    rank = int(np.count_nonzero(S > _RANK_TOL * max(float(S[0]), 1e-300))) if S.size else 0
+    z = Vt[:rank].T @ ((U[:, :rank].T @ r) / S[:rank])
+    return z, (Vt[rank:].T if need_null else None)
+
+
+def equality_solution(
+    E: FloatArray,
+    e: FloatArray,
+    A: tuple[FloatArray, ...],
+    b: tuple[FloatArray, ...],
+    weights: tuple[float, ...],
+    strict: bool,
+) -> FloatArray | None:
+    """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality.
+
+    Returns None when a factorisation fails (the caller then runs the full cascade).
+    """
+    n = A[0].shape[1] if A else E.shape[1]
+    if E.shape[0]:
+        out = _lstsq_null(E, e, True)
+        if out is None:
+            return None
+        x, Z = out
+    else:
+        x, Z = np.zeros(n), np.eye(n)
+    if strict:
+        levels = [k for k in range(len(A)) if A[k].shape[0]]
+        for i, k in enumerate(levels):
+            if Z.shape[1] == 0:
+                break
+            out = _lstsq_null(A[k] @ Z, b[k] - A[k] @ x, i + 1 < len(levels))
+            if out is None:
+                return None
+            z, Z_next = out
+            x = x + Z @ z
+            if Z_next is not None:
+                Z = Z @ Z_next
+        return x
+    rows = [np.sqrt(w) * (Ak @ Z) for Ak, w in zip(A, weights, strict=True) if Ak.shape[0]]
+    rhs = [
+        np.sqrt(w) * (bk - Ak @ x) for Ak, bk, w in zip(A, b, weights, strict=True) if Ak.shape[0]
+    ]
+    if not rows or Z.shape[1] == 0:
+        return x
+    out = _lstsq_null(np.vstack(rows), np.concatenate(rhs), False)
+    if out is None:
+        return None
+    return x + Z @ out[0]
+
+
+def satisfies(
+    x: FloatArray, C: FloatArray, lo: FloatArray, hi: FloatArray, lb: FloatArray, ub: FloatArray
+) -> bool:
+    """Whether x meets every inequality side exactly (no tolerance: a point beyond a bound
+    by rounding goes to the full cascade, which then names that bound)."""
+    if not np.isfinite(x).all():
+        return False
+    if (x < lb).any() or (x > ub).any():
+        return False
+    if C.shape[0]:
+        cx = C @ x
+        if (cx < lo).any() or (cx > hi).any():
+            return False
+    return True
