@@ -89,6 +89,8 @@ class HybridController:
         force_tolerance: float = 0.5,
         force_fallback: bool = True,
         safe_damping: float = 10.0,
+        max_error: float | None = None,
+        max_rotation_error: float | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise ValueError(f"robot must be an hqp_hybrid.Robot, got {type(robot).__name__}")
@@ -166,7 +168,12 @@ class HybridController:
         self.backend = backend
 
         self._states = StateComputer(robot, m)
-        self._refs = ReferenceBuilder(gains, m, self.q_posture)
+        for name, value in (("max_error", max_error), ("max_rotation_error", max_rotation_error)):
+            if value is not None and (not np.isfinite(value) or value <= 0):
+                raise ValueError(f"{name} must be positive or None, got {value}")
+        self.max_error = max_error
+        self.max_rotation_error = max_rotation_error
+        self._refs = ReferenceBuilder(gains, m, self.q_posture, max_error, max_rotation_error)
         self._law = LAWS[law]
         self.formulation: Formulation = FORMULATIONS[law](
             n, m, order, priorities == "weighted", self.joint_limits
@@ -340,7 +347,6 @@ class HybridController:
         self.last_problem = self.last_solution = None
         if self.fast_path and self._closed_form_feasible(tau_cf, state, ref, bounds):
             return self._finish(tau_cf, ref, "fast_path", (), (), None, 0, ref.f_star)
-        x_cf = form.point(tau_cf, state, ref)
         problem = form.build(state, ref, bounds, self.weights)
         result = self._solvers[contact].solve(problem)
         self.last_problem, self.last_solution = problem, result.x
@@ -359,7 +365,12 @@ class HybridController:
         x = result.x
         tau = form.torque(x, state, ref)
         active = tuple(name for name in result.active if name)
-        degraded, residuals = self._degraded(problem, result.level_residuals, x_cf)
+        if active or result.status != "solved":
+            x_cf = form.point(tau_cf, state, ref)
+            degraded, residuals = self._degraded(problem, result.level_residuals, x_cf)
+        else:  # no inequality binds: the optimum is the closed form's, no level is short
+            degraded = ()
+            residuals = dict(zip((lv.name for lv in problem.levels), result.level_residuals))
         f_cmd = form.contact_force(x, state, ref)
         # the unilateral and max-force bounds are part of the design, not a shortfall
         f_reachable = min(

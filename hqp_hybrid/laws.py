@@ -66,11 +66,31 @@ class Reference:
         return tangent_basis(self.normal, m)
 
 
+def _clamp_norm(v: np.ndarray, i: int, j: int, limit: float) -> None:
+    """Scale v[i:j] in place so that its norm is at most ``limit``."""
+    norm = float(np.linalg.norm(v[i:j]))
+    if norm > limit:
+        v[i:j] *= limit / norm
+
+
 class ReferenceBuilder:
     """Builds each tick's :class:`Reference`; the gain vectors are made once."""
 
-    def __init__(self, gains: Gains, m: int, q_posture: np.ndarray) -> None:
+    def __init__(
+        self,
+        gains: Gains,
+        m: int,
+        q_posture: np.ndarray,
+        max_error: float | None = None,
+        max_rotation_error: float | None = None,
+    ) -> None:
+        """``max_error`` (m) and ``max_rotation_error`` (rad) clamp the norms of the translation
+        and rotation errors before the gains (None: no clamp). The clamp bounds the motion
+        demand K_p e after a large error (a limit that bound, a lift-off, a new target) without
+        changing the law while the error is below it."""
         self.gains = gains
+        self.max_error = max_error
+        self.max_rotation_error = max_rotation_error
         self.m = m
         self.q_posture = q_posture
         self.kp = np.array([gains.kp] * 3 + [gains.kr] * (m - 3))
@@ -103,6 +123,10 @@ class ReferenceBuilder:
             edot[3:] = -state.twist[3:]
             if target.angular_velocity is not None:
                 edot[3:] += target.angular_velocity
+        if self.max_error is not None:
+            _clamp_norm(e, 0, 3, self.max_error)
+        if m == 6 and self.max_rotation_error is not None:
+            _clamp_norm(e, 3, 6, self.max_rotation_error)
         w_p = self.kp * e + self.kd * edot
         a_p = w_p.copy()
         if target.acceleration is not None:
