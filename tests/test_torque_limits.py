@@ -1,0 +1,102 @@
+"""The collaborative torque cap (issue 3): ``examples/panda_torque_limits.py``'s cap case and one
+over-demand case, QP against the closed form clipped to the same limits.
+
+What is reached is asserted; the issue's targets that are not reached yet are strict xfails with
+the measured numbers (they fail the suite the day they pass, so the xfail must then go).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("hqp_hybrid.controller")
+pytest.importorskip("mujoco")
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "panda_torque_limits.py"
+MAX_FORCE = 30.0
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("example_panda_torque_limits", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+ex = _module()
+
+
+@cache
+def cap_pair():
+    return ex.run_pair("cap")
+
+
+@cache
+def over_demand_pair():
+    return ex.run_pair("over-demand", start=ex.OVER_DEMAND_START, max_force=MAX_FORCE)
+
+
+def _reported_on_the_tick(log) -> None:
+    """Every tick whose torque sits on a limit names it in cmd.active and is marked short."""
+    at_limit = np.any(np.abs(log.tau) >= log.torque_limits * (1 - 1e-9), axis=1)
+    missing = [k for k in np.flatnonzero(at_limit) if not log.active[k] or not log.degraded[k]]
+    assert not missing, f"{len(missing)} ticks on a limit not reported, first at t = {log.t[missing[0]]}"
+
+
+# --- cap case: 0.22×, 1 Hz, table point (0.32, 0, 0.1) -----------------------------------------
+def test_cap_case_qp_keeps_the_force_better_than_clipping() -> None:
+    pair = cap_pair()
+    q, c = pair.qp.metrics(), pair.clipped.metrics()
+    assert q.completed and c.completed
+    assert q.torque_violation_steps == 0 and c.torque_violation_steps == 0
+    assert q.touchdown_peak <= ex.TARGET_PEAK
+    assert q.mode_switches <= ex.TARGET_SWITCHES
+    # reached: 0.352 N against 1.412 N (4.0×); the issue's 5× is the xfail below
+    assert q.force_rms * 3.5 <= c.force_rms, (q.force_rms, c.force_rms)
+    assert pair.verdict() == "QP wins"
+    _reported_on_the_tick(pair.qp)
+    _reported_on_the_tick(pair.clipped)
+
+
+@pytest.mark.xfail(strict=True, reason="measured 4.0× (QP 0.352 N, clipped 1.412 N RMS)")
+def test_cap_case_force_rms_five_times_smaller() -> None:
+    q, c = cap_pair().qp.metrics(), cap_pair().clipped.metrics()
+    assert q.force_rms * ex.TARGET_RATIO <= c.force_rms
+
+
+def test_cap_table_flags_a_missed_target() -> None:
+    text, ok = ex.cap_table(cap_pair())
+    assert "MISSED" in text and not ok  # the 5× ratio; a checker that never fails is no check
+
+
+# --- over-demand: the circle's far side needs 1.10× the cap at rest --------------------------
+def test_over_demand_is_bounded_and_reported() -> None:
+    pair = over_demand_pair()
+    for log in (pair.qp, pair.clipped):
+        m = log.metrics()
+        assert m.completed, m.aborted  # no divergence
+        assert m.torque_violation_steps == 0
+        assert m.degraded_ticks > 0  # the short ticks are there, and reported:
+        _reported_on_the_tick(log)
+    assert pair.verdict() == "QP loses"  # honest: the example says so
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="over-demand: the strict QP chatters (≈ 150-230 mode switches, f_n peaks ≈ 88 N > "
+    "30 N max_force; clipped 4.07 N RMS, 1 switch); see notes/limits.md §3",
+)
+def test_over_demand_never_worse_than_clipping() -> None:
+    pair = over_demand_pair()
+    q, c = pair.qp.metrics(), pair.clipped.metrics()
+    assert q.force_rms <= 1.1 * c.force_rms
+    assert q.force_max <= 1.1 * c.force_max
+    assert q.mode_switches <= 2
+    assert float(pair.qp.f_n.max()) <= MAX_FORCE
