@@ -90,8 +90,9 @@ def test_over_demand_is_bounded_and_reported() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="over-demand: the strict QP chatters (≈ 150-230 mode switches, f_n peaks ≈ 88 N > "
-    "30 N max_force; clipped 4.07 N RMS, 1 switch); see notes/limits.md §3",
+    reason="over-demand: strict QP 5.23 N RMS, max error 77.6 N, 226 mode switches, f_n up to "
+    "87.6 N > 30 N max_force; clipped 4.16 N, 9.1 N, 7 switches, 85.6 N (max_force bounds only "
+    "the model's f, not the leaning arm); see notes/limits.md §3",
 )
 def test_over_demand_never_worse_than_clipping() -> None:
     pair = over_demand_pair()
