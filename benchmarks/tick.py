@@ -71,7 +71,11 @@ def main() -> None:
     rng = np.random.default_rng(0)
     x0 = robot.tool_pose(robot.q_home).translation
     table = hh.Plane(point=x0, normal=(0, 0, 1))
-    gains = hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1)
+    # law D gains are accelerations (1/s², 1/s); law K's are stiffnesses (N/m, N·m/rad)
+    gains = {
+        "D": hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1),
+        "K": hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1),
+    }
     free_ticks = [contact_tick(robot, rng, False) for _ in range(args.ticks)]
     bind_ticks = [contact_tick(robot, rng, True) for _ in range(args.ticks)]
     tight = 0.3 * robot.effort_limit
@@ -79,7 +83,9 @@ def main() -> None:
     rows = []
     base: dict[str, float] = {}
     for law in ("K", "D"):
-        cf = hh.HybridController(robot, table, gains, law=law, task="pose", solver="closed-form")
+        cf = hh.HybridController(
+            robot, table, gains[law], law=law, task="pose", solver="closed-form"
+        )
         med, p99, _ = time_controller(cf, free_ticks, args.repeat)
         base[law] = med
         rows.append((f"closed form {law}", "-", med, p99, 1.0, "closed_form"))
@@ -89,7 +95,7 @@ def main() -> None:
                     ctrl = hh.HybridController(
                         robot,
                         table,
-                        gains,
+                        gains[law],
                         law=law,
                         task="pose",
                         priorities=priorities,
@@ -127,9 +133,7 @@ def main() -> None:
         )
 
     print(f"Panda, pose task, {args.ticks} states × {args.repeat} passes, per step():")
-    print(
-        "| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |"
-    )
+    print("| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |")
     print("|---|---|---:|---:|---:|---|")
     for label, backend, med, p99, ratio, status in rows:
         print(f"| {label} | {backend} | {med:.1f} | {p99:.1f} | {ratio:.2f} | {status} |")

@@ -23,6 +23,7 @@ from scipy.linalg import lapack
 from hqp_hybrid.qp.problem import FloatArray
 
 _RANK_TOL = 1e-10
+_PIVOT_TOL = 1e-10  # LU pivots smaller than this (relative) mean a singular KKT matrix
 
 
 def _lstsq_null(
@@ -37,6 +38,61 @@ def _lstsq_null(
     return z, (Vt[rank:].T if need_null else None)
 
 
+def kkt_solution(
+    E: FloatArray,
+    e: FloatArray,
+    A: tuple[FloatArray, ...],
+    b: tuple[FloatArray, ...],
+    weights: tuple[float, ...],
+    strict: bool,
+) -> FloatArray | None:
+    """The same point from one KKT solve, when the hierarchy is regular.
+
+    Strict: if E and every level but the last can be met together (their stacked rows R have
+    full row rank), each of those levels reaches residual 0, which is its optimum, so the
+    lexicographic solution minimises the last level subject to R x = r:
+
+        [ A_Lᵀ A_L   Rᵀ ] [x]   [A_Lᵀ b_L]
+        [ R          0  ] [λ] = [   r    ]
+
+    Weighted: the same system with Σ w_k A_kᵀ A_k and R = E. Returns None when that matrix is
+    singular (levels in conflict or x not determined): :func:`equality_solution` then runs
+    the SVD recursion, which handles every case.
+    """
+    levels = [k for k in range(len(A)) if A[k].shape[0]]
+    if not levels:
+        return None
+    if strict:
+        last = levels[-1]
+        H = A[last].T @ A[last]
+        g = A[last].T @ b[last]
+        R = [E] + [A[k] for k in levels[:-1]]
+        r = [e] + [b[k] for k in levels[:-1]]
+    else:
+        H = sum(weights[k] * (A[k].T @ A[k]) for k in levels)
+        g = sum(weights[k] * (A[k].T @ b[k]) for k in levels)
+        R, r = [E], [e]
+    R = np.vstack(R)
+    n, p = H.shape[0], R.shape[0]
+    K = np.zeros((n + p, n + p))
+    K[:n, :n] = H
+    K[:n, n:] = R.T
+    K[n:, :n] = R
+    rhs = np.concatenate([g, *r])
+    lu, piv, sol, info = lapack.dgesv(K, rhs)
+    if info != 0:
+        return None
+    pivots = np.abs(np.diag(lu))
+    if pivots.min() <= _PIVOT_TOL * pivots.max():  # (nearly) singular: dependent rows
+        return None
+    res = rhs - K @ sol
+    if np.abs(res).max() > 1e-13 * (1.0 + np.abs(rhs).max()):  # one refinement step
+        sol = sol + lapack.dgetrs(lu, piv, res)[0]
+    if not np.isfinite(sol).all():
+        return None
+    return sol[:n]
+
+
 def equality_solution(
     E: FloatArray,
     e: FloatArray,
@@ -49,6 +105,9 @@ def equality_solution(
 
     Returns None when a factorisation fails (the caller then runs the full cascade).
     """
+    x = kkt_solution(E, e, A, b, weights, strict)
+    if x is not None:
+        return x
     n = A[0].shape[1] if A else E.shape[1]
     if E.shape[0]:
         out = _lstsq_null(E, e, True)
