@@ -39,9 +39,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 import placo
-from hqp_hybrid.robots import REGISTRY
 
 from hqp_hybrid.robot import Robot
+from hqp_hybrid.robots import REGISTRY
 
 _FREE_FLYER_IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])  # x y z qx qy qz qw
 _JOINT_CHILDREN = ("axis", "limit", "mimic", "dynamics", "calibration", "safety_controller")
