@@ -370,7 +370,8 @@ class HybridController:
             degraded, residuals = self._degraded(problem, result.level_residuals, x_cf)
         else:  # no inequality binds: the optimum is the closed form's, no level is short
             degraded = ()
-            residuals = dict(zip((lv.name for lv in problem.levels), result.level_residuals))
+            names = (lv.name for lv in problem.levels)
+            residuals = dict(zip(names, result.level_residuals, strict=True))
         f_cmd = form.contact_force(x, state, ref)
         # the unilateral and max-force bounds are part of the design, not a shortfall
         f_reachable = min(

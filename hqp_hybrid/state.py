@@ -18,7 +18,7 @@ class RobotState:
 
     Attributes:
         q, v: Joint positions (rad) and velocities (rad/s).
-        M, M_inv: Joint-space inertia M(q) and its inverse (pinocchio ``crba``, ``computeMinverse``).
+        M, M_inv: Joint-space inertia M(q) and its inverse (``crba``, ``computeMinverse``).
         h: Bias torque h(q, q̇) = rnea(q, q̇, 0) (gravity, Coriolis, centrifugal), N·m.
         g: Gravity torque g(q) (N·m), for the safe command.
         J: Tool Jacobian, ``LOCAL_WORLD_ALIGNED``, the first m rows of (linear; angular), m×n.
