@@ -154,22 +154,45 @@ def plot_pair(pair: Pair, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(3, 2, figsize=(12, 8), sharex=True, sharey="row")
-    for col, (name, log) in enumerate((("strict QP", pair.qp), ("clipped closed form", pair.clipped))):
+    for col, (name, log) in enumerate(
+        (("strict QP", pair.qp), ("clipped closed form", pair.clipped))
+    ):
         m = log.metrics()
         t = log.t
         ax = axes[0, col]
         ax.plot(t, log.f_n, lw=0.9, label="measured $f_n$")
         ax.plot(t, np.where(log.contact, log.f_d, np.nan), "k--", lw=0.9, label="$f_d$")
-        ax.fill_between(t, 0, 1, where=log.contact, transform=ax.get_xaxis_transform(),
-                        color="tab:green", alpha=0.1, step="post", label="contact mode")
-        ax.set_title(f"{name}: force RMS {m.force_rms:.2f} N, {m.mode_switches} mode switches, "
-                     f"peak {m.touchdown_peak:.1f} N", fontsize=9)
+        ax.fill_between(
+            t,
+            0,
+            1,
+            where=log.contact,
+            transform=ax.get_xaxis_transform(),
+            color="tab:green",
+            alpha=0.1,
+            step="post",
+            label="contact mode",
+        )
+        ax.set_title(
+            f"{name}: force RMS {m.force_rms:.2f} N, {m.mode_switches} mode switches, "
+            f"peak {m.touchdown_peak:.1f} N",
+            fontsize=9,
+        )
         ax.legend(loc="upper left", fontsize=7)
         short = np.array([bool(d) for d in log.degraded])
         ax = axes[1, col]
         ax.plot(t, np.where(log.contact, 1e3 * log.e_t, np.nan), lw=0.9, label="tangential error")
-        ax.fill_between(t, 0, 1, where=short, transform=ax.get_xaxis_transform(), color="tab:red",
-                        alpha=0.12, step="post", label="short tick (cmd.degraded)")
+        ax.fill_between(
+            t,
+            0,
+            1,
+            where=short,
+            transform=ax.get_xaxis_transform(),
+            color="tab:red",
+            alpha=0.12,
+            step="post",
+            label="short tick (cmd.degraded)",
+        )
         ax.legend(loc="upper left", fontsize=7)
         ax = axes[2, col]
         ratio = np.abs(log.tau) / log.torque_limits

@@ -47,7 +47,9 @@ def _reported_on_the_tick(log) -> None:
     """Every tick whose torque sits on a limit names it in cmd.active and is marked short."""
     at_limit = np.any(np.abs(log.tau) >= log.torque_limits * (1 - 1e-9), axis=1)
     missing = [k for k in np.flatnonzero(at_limit) if not log.active[k] or not log.degraded[k]]
-    assert not missing, f"{len(missing)} ticks on a limit not reported, first at t = {log.t[missing[0]]}"
+    assert not missing, (
+        f"{len(missing)} ticks on a limit not reported, first at t = {log.t[missing[0]]}"
+    )
 
 
 # --- cap case: 0.22×, 1 Hz, table point (0.32, 0, 0.1) -----------------------------------------
