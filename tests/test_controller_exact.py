@@ -20,12 +20,25 @@ GAINS = hh.Gains(kp=400, kd=40, kf=1.0, dn=20, kr=100, kw=15, kq=10, dq=2, ct=0.
 N_STATES = 50
 
 
-def make_pair(robot, law, task, priorities, backend, **kw):
+def counted(fn, calls):
+    def wrapper(*args, **kwargs):
+        calls[0] += 1
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def make_pair(robot, law, task, priorities, backend, equality_first=True, **kw):
     surface = hh.Sphere(center=(0.0, 0.0, -0.6), radius=0.9)
     common = dict(gains=GAINS, law=law, task=task, priorities=priorities, **kw)
     qp = hh.HybridController(
         robot, surface, solver="qp", backend=backend, fast_path=False, **common
     )
+    qp.backend_calls = [0]
+    for solver in qp._solvers.values():  # False: every level through the backend's QP
+        solver.equality_first = equality_first
+        for backend_obj in solver._backends:
+            backend_obj.solve = counted(backend_obj.solve, qp.backend_calls)
     cf = hh.HybridController(robot, surface, solver="closed-form", **common)
     return surface, qp, cf
 
@@ -49,14 +62,20 @@ def random_tick(robot, surface, rng, contact: bool, task: str):
     return q, v, wrench, target
 
 
-@pytest.mark.parametrize("backend", backend_names())
+@pytest.mark.parametrize(
+    "backend, equality_first",
+    [(b, False) for b in backend_names()] + [("daqp", True)],
+    ids=lambda v: v if isinstance(v, str) else ("eq-first" if v else "cascade"),
+)
 @pytest.mark.parametrize("priorities", ["strict", "weighted"])
 @pytest.mark.parametrize("task", ["position", "pose"])
 @pytest.mark.parametrize("law", ["K", "D"])
 @pytest.mark.parametrize("name", ROBOTS)
-def test_qp_equals_closed_form(robots, name, law, task, priorities, backend):
+def test_qp_equals_closed_form(robots, name, law, task, priorities, backend, equality_first):
+    """Every installed backend runs the full cascade (equality_first=False); the default
+    equality-first step (the active-set start with an empty working set) is checked too."""
     robot = robots[name]
-    surface, qp, cf = make_pair(robot, law, task, priorities, backend)
+    surface, qp, cf = make_pair(robot, law, task, priorities, backend, equality_first)
     rng = np.random.default_rng(zlib.crc32(f"{name}{law}{task}{priorities}".encode()))
     checked = 0
     worst = 0.0
@@ -70,6 +89,9 @@ def test_qp_equals_closed_form(robots, name, law, task, priorities, backend):
         cmd = qp.step(q, v, wrench, target)
         assert cmd.mode == ref.mode
         assert cmd.status == "qp" and cmd.fault is None, (cmd.status, cmd.fault)
+        if not equality_first:
+            assert qp.backend_calls[0] > 0, "the backend's QP did not run"
+            qp.backend_calls[0] = 0
         assert cmd.active == () and cmd.degraded == ()
         err = np.abs(cmd.tau - ref.tau).max() / max(1.0, np.abs(ref.tau).max())
         worst = max(worst, err)
