@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import hqp_hybrid as hh
+from hqp_hybrid.controller import Supervisor
 from hqp_hybrid.sim import run
 from hqp_hybrid.sim.paths import Circle
 from hqp_hybrid.sim.scenario import Metrics, RunLog, Scenario
@@ -47,6 +48,8 @@ START = (0.32, 0.0, 0.1)
 #: Table point of the over-demand case: the circle's far side needs 1.10× the cap at rest.
 OVER_DEMAND_START = (0.35, 0.0, 0.1)
 DURATION = 3.0
+#: max_force of the over-demand case (N).
+OVER_DEMAND_MAX_FORCE = 30.0
 OPTIONS = dict(max_error=0.002, max_rotation_error=0.05)
 #: Issue 3's targets for the cap case.
 TARGET_RATIO, TARGET_PEAK, TARGET_SWITCHES = 5.0, 12.0, 2
@@ -59,11 +62,15 @@ def scenario(
     start: tuple[float, float, float] = START,
     duration: float = DURATION,
     max_force: float | None = None,
+    supervisor: Supervisor | None = None,
 ) -> Scenario:
     """The wipe of ``panda_wipe`` (law D, pose task, 10 N, μ = 0.2) at ``start`` with every
     torque limit at ``cap`` × the URDF's; ``solver`` is ``"qp"`` (strict) or ``"closed-form"``
-    (clipped to the same limits)."""
+    (clipped to the same limits); ``supervisor`` is the QP's floor (ignored for the clipped run)."""
     robot = hh.Robot.load("panda")
+    options = dict(OPTIONS)
+    if supervisor is not None and solver == "qp":
+        options["supervisor"] = supervisor
     return Scenario(
         robot=robot,
         surface=hh.Plane(point=start, normal=(0.0, 0.0, 1.0)),
@@ -78,7 +85,7 @@ def scenario(
         gains=GAINS_D,
         torque_limits=cap * robot.effort_limit,
         max_force=max_force,
-        controller_options=dict(OPTIONS),
+        controller_options=options,
         **GUARDED_APPROACH,
     )
 
@@ -104,6 +111,7 @@ class Pair:
 
 
 def run_pair(label: str, **kwargs: object) -> Pair:
+    """Both runs of one case; ``kwargs`` go to :func:`scenario` (``supervisor`` to the QP only)."""
     logs = {s: run(scenario(s, **kwargs), progress=False) for s in ("qp", "closed-form")}  # type: ignore[arg-type]
     return Pair(label, logs["qp"], logs["closed-form"])
 
@@ -142,6 +150,23 @@ def cap_table(pair: Pair) -> tuple[str, bool]:
     ]
     lines += [f"  [{'ok' if ok else 'MISSED'}] {text}" for text, ok in checks]
     return "\n".join(lines), all(ok for _, ok in checks)
+
+
+def over_demand_table() -> str:
+    """The over-demand case: plain strict QP, strict QP with the default :class:`Supervisor`
+    (falls back to the clipped closed form on a measured force error while a limit binds), and
+    the clipped closed form."""
+    kwargs = dict(start=OVER_DEMAND_START, max_force=OVER_DEMAND_MAX_FORCE)
+    plain = run_pair("over-demand", **kwargs)
+    floor = run(scenario("qp", supervisor=Supervisor(), **kwargs), progress=False)  # type: ignore[arg-type]
+    lines = [HEADER]
+    for name, log in (
+        ("strict QP", plain.qp),
+        ("strict QP + Supervisor()", floor),
+        ("clipped closed form", plain.clipped),
+    ):
+        lines.append(row(name, log.metrics(), log))
+    return "\n".join(lines)
 
 
 def plot_pair(pair: Pair, path: str | Path) -> Path:
@@ -244,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.plot:
         print(f"plot: {plot_pair(pair, args.plot)}")
+    print(f"\nOver-demand: table point {OVER_DEMAND_START}, max_force {OVER_DEMAND_MAX_FORCE:g} N")
+    print(over_demand_table())
     if not args.no_scan:
         cases = SCAN_QUICK if args.quick else SCAN_FULL
         print(f"\nScan at {START} (slide {DURATION:g} s):")

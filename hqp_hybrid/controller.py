@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,6 +20,43 @@ from hqp_hybrid.surfaces import Surface
 
 TASK_DIMS = {"position": 3, "pose": 6}
 DEFAULT_WEIGHTS = {"force": 1e4, "motion": 1e2, "posture": 1.0}
+
+
+@dataclass(frozen=True)
+class Supervisor:
+    """A floor under the QP in over-demand (notes/limits.md §3): never worse than clipping.
+
+    The supervisor watches what the model cannot see, the *measured* contact: on entry it sends
+    the closed form clipped to the limits (``cmd.status == "fallback"``) with ``cmd.fault`` naming
+    why, and it goes back to the QP once the closed form has fitted the limits for a while.
+
+    Args:
+        force_error: Measured |f_n − f_d| in contact (N) above which a tick counts as bad.
+        enter_ticks: Consecutive bad ticks, with a limit binding, that enter the fallback
+            (fault ``"force_error"``).
+        lift_off: Enter at once (fault ``"lift_off"``) when contact is lost on a tick where a
+            limit binds (the QP "letting go", notes/limits.md §3 b).
+        exit_ticks: Consecutive ticks with the closed form inside the limits and the force error
+            below ``force_error`` that leave the fallback (there the QP's optimum is the closed
+            form, so the hand-back is smooth).
+
+    The defaults are the over-demand case's of ``examples/panda_torque_limits.py`` (measured:
+    never worse than clipping there). They also trip where the QP would have won (the onset of
+    both cases looks the same in the measured force): leave it off when the limits can carry the
+    task.
+    """
+
+    force_error: float = 0.5
+    enter_ticks: int = 2
+    lift_off: bool = True
+    exit_ticks: int = 300
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.force_error) or self.force_error <= 0:
+            raise ValueError(f"supervisor.force_error must be > 0 (N), got {self.force_error}")
+        for name in ("enter_ticks", "exit_ticks"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"supervisor.{name} must be >= 1, got {getattr(self, name)}")
 
 
 def _vector(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -62,6 +100,8 @@ class HybridController:
             clipping, notes/limits.md §3) instead of the QP's torque.
         safe_damping: Damping rate d of the safe command τ = g(q) − d M(q) q̇ (1/s); scaled by
             the inertia so that it is stable at 1 kHz on light wrists too (d·dt < 2).
+        supervisor: A :class:`Supervisor` (QP only): falls back to the clipped closed form while
+            the measured contact shows over-demand; None (default) = off.
     """
 
     def __init__(
@@ -91,6 +131,7 @@ class HybridController:
         safe_damping: float = 10.0,
         max_error: float | None = None,
         max_rotation_error: float | None = None,
+        supervisor: Supervisor | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise ValueError(f"robot must be an hqp_hybrid.Robot, got {type(robot).__name__}")
@@ -166,6 +207,13 @@ class HybridController:
         self.force_fallback = bool(force_fallback)
         self.safe_damping = float(safe_damping)
         self.backend = backend
+        if supervisor is not None and not isinstance(supervisor, Supervisor):
+            raise ValueError(f"supervisor must be a Supervisor or None, got {supervisor!r}")
+        self.supervisor = supervisor
+        self._sup_reason: str | None = None  # the fallback's fault while it is on
+        self._sup_bad = 0
+        self._sup_calm = 0
+        self._sup_binding = False  # a limit bound on the previous tick
 
         self._states = StateComputer(robot, m)
         for name, value in (("max_error", max_error), ("max_rotation_error", max_rotation_error)):
@@ -209,6 +257,7 @@ class HybridController:
         """Back to free mode, forgetting the previous torque (torque-rate limit)."""
         self.contact.reset()
         self._tau_prev = None
+        self._sup_reason, self._sup_bad, self._sup_calm, self._sup_binding = None, 0, 0, False
 
     def step(self, q: np.ndarray, v: np.ndarray, wrench: np.ndarray, target: Target) -> Command:
         """One control tick.
@@ -252,6 +301,7 @@ class HybridController:
         except ValueError:
             return self._safe(v, "singular", state)
         f_n = float(normal @ F_c[:3])
+        was_in_contact = self.contact.in_contact
         in_contact = self.contact.update(f_n)
         ref = self._refs.build(state, target, normal if in_contact else None, F_c, f_n, rotation)
         try:
@@ -261,23 +311,71 @@ class HybridController:
         if not np.isfinite(tau_cf).all():
             return self._safe(v, "singular", state)
         bounds = self._bounds(state)
+        if self.solver_name == "qp" and self.supervisor is not None:
+            cf_binds = bool((tau_cf < bounds.tau_lo).any() or (tau_cf > bounds.tau_hi).any())
+            error = abs(f_n - float(target.force)) if in_contact else 0.0
+            reason = self._supervise(cf_binds, error, in_contact, was_in_contact)
+            if reason is not None:
+                cmd = self._clipped(tau_cf, state, ref, bounds, "fallback", reason)
+                self._sup_binding = bool(cmd.active)
+                return cmd
         if self.solver_name == "closed-form":
             lo_hit = tau_cf < bounds.tau_lo
             hi_hit = tau_cf > bounds.tau_hi
             if not (lo_hit.any() or hi_hit.any()):
                 return self._finish(tau_cf, ref, "closed_form", (), (), None, 0, ref.f_star)
-            tau = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
-            clipped = tuple(
-                [bounds.tau_lo_names[i] for i in np.flatnonzero(lo_hit)]
-                + [bounds.tau_hi_names[i] for i in np.flatnonzero(hi_hit)]
-            )
-            x = self.formulation.point(tau, state, ref)
-            f_cmd = self.formulation.contact_force(x, state, ref) if in_contact else 0.0
-            levels = self._present_levels(ref)
-            return self._finish(tau, ref, "clipped", clipped, levels, None, 0, f_cmd)
-        return self._solve_qp(state, ref, bounds, tau_cf)
+            return self._clipped(tau_cf, state, ref, bounds, "clipped", None)
+        cmd = self._solve_qp(state, ref, bounds, tau_cf)
+        self._sup_binding = bool(cmd.active)
+        return cmd
 
     # ------------------------------------------------------------------ internals
+    def _clipped(
+        self,
+        tau_cf: np.ndarray,
+        state: RobotState,
+        ref: Reference,
+        bounds: Bounds,
+        status: str,
+        fault: str | None,
+    ) -> Command:
+        """The closed form clipped to the limits, the clipped sides named and every level short."""
+        lo_hit = tau_cf < bounds.tau_lo
+        hi_hit = tau_cf > bounds.tau_hi
+        if not (lo_hit.any() or hi_hit.any()):
+            return self._finish(tau_cf, ref, status, (), (), fault, 0, ref.f_star)
+        tau = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
+        clipped = tuple(
+            [bounds.tau_lo_names[i] for i in np.flatnonzero(lo_hit)]
+            + [bounds.tau_hi_names[i] for i in np.flatnonzero(hi_hit)]
+        )
+        x = self.formulation.point(tau, state, ref)
+        f_cmd = self.formulation.contact_force(x, state, ref) if ref.normal is not None else 0.0
+        levels = self._present_levels(ref)
+        return self._finish(tau, ref, status, clipped, levels, fault, 0, f_cmd)
+
+    def _supervise(
+        self, cf_binds: bool, error: float, in_contact: bool, was_in_contact: bool
+    ) -> str | None:
+        """Update the supervisor's hysteresis; the fallback's fault while it is on, else None."""
+        sup = self.supervisor
+        assert sup is not None
+        bad = in_contact and error > sup.force_error
+        binding = cf_binds or self._sup_binding
+        if self._sup_reason is None:
+            self._sup_bad = self._sup_bad + 1 if bad and binding else 0
+            if self._sup_bad >= sup.enter_ticks:
+                self._sup_reason = "force_error"
+            elif sup.lift_off and was_in_contact and not in_contact and binding:
+                self._sup_reason = "lift_off"
+            if self._sup_reason is not None:
+                self._sup_calm = 0
+        else:
+            self._sup_calm = self._sup_calm + 1 if not (cf_binds or bad) else 0
+            if self._sup_calm >= sup.exit_ticks:
+                self._sup_reason, self._sup_bad = None, 0
+        return self._sup_reason
+
     def _present_levels(self, ref: Reference) -> tuple[str, ...]:
         dims = self.formulation.dims(ref.normal is not None)
         return tuple(dims.level_rows)

@@ -18,7 +18,10 @@ class Command:
         degraded: Levels left short of their closed-form target this tick, e.g. ``("motion",)``.
         fault: None, or the fault's name: ``"nonfinite_q"``, ``"nonfinite_v"``,
             ``"nonfinite_wrench"``, ``"nonfinite_target"``, ``"singular"``, ``"solver_failure"``,
-            ``"force_level"`` (the force level could not be met: the clipped closed form was sent).
+            ``"force_level"`` (the force level could not be met: the clipped closed form was sent),
+            ``"force_error"`` / ``"lift_off"`` (the controller's ``Supervisor`` saw the measured
+            force off its target, or the contact lost, while a limit bound: the clipped closed
+            form is sent until the closed form fits the limits again).
         status: How τ was produced: ``"closed_form"``, ``"clipped"``, ``"fast_path"``, ``"qp"``,
             ``"fallback"`` (clipped closed form after a fault) or ``"safe"``.
         solver: Backend name, or ``"closed-form"``.

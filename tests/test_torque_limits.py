@@ -90,16 +90,32 @@ def test_over_demand_is_bounded_and_reported() -> None:
     assert pair.verdict() == "QP loses"  # honest: the example says so
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="over-demand: strict QP 5.23 N RMS, max error 77.6 N, 226 mode switches, f_n up to "
-    "87.6 N > 30 N max_force; clipped 4.16 N, 9.1 N, 7 switches, 85.6 N (max_force bounds only "
-    "the model's f, not the leaning arm); see notes/limits.md §3",
-)
+@cache
+def supervised_over_demand():
+    from hqp_hybrid.controller import Supervisor
+
+    sc = ex.scenario("qp", start=ex.OVER_DEMAND_START, max_force=MAX_FORCE, supervisor=Supervisor())
+    return ex.run(sc, progress=False)
+
+
 def test_over_demand_never_worse_than_clipping() -> None:
-    pair = over_demand_pair()
-    q, c = pair.qp.metrics(), pair.clipped.metrics()
-    assert q.force_rms <= 1.1 * c.force_rms
-    assert q.force_max <= 1.1 * c.force_max
+    """The plain strict QP loses here (5.23 N RMS, 77.6 N max error, 226 switches, f_n 87.6 N);
+    with the supervisor's floor it is never worse than clipping."""
+    log, c = supervised_over_demand(), over_demand_pair().clipped.metrics()
+    q = log.metrics()
+    assert q.completed, q.aborted
+    assert q.torque_violation_steps == 0
+    assert q.force_rms <= 1.1 * c.force_rms, (q.force_rms, c.force_rms)
+    assert q.force_max <= 1.1 * c.force_max, (q.force_max, c.force_max)
     assert q.mode_switches <= 2
-    assert float(pair.qp.f_n.max()) <= MAX_FORCE
+    assert float(log.f_n.max()) <= MAX_FORCE
+    assert "force_error" in q.faults  # the fallback names why, on its ticks
+    _reported_on_the_tick(log)
+
+
+def test_supervisor_arguments_are_checked() -> None:
+    from hqp_hybrid.controller import Supervisor
+
+    for bad in (dict(force_error=0.0), dict(force_error=np.nan), dict(enter_ticks=0)):
+        with pytest.raises(ValueError, match="supervisor"):
+            Supervisor(**bad)
