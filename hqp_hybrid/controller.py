@@ -304,13 +304,12 @@ class HybridController:
         was_in_contact = self.contact.in_contact
         in_contact = self.contact.update(f_n)
         ref = self._refs.build(state, target, normal if in_contact else None, F_c, f_n, rotation)
-        try:
-            tau_cf = self._law(state, ref).tau
-        except np.linalg.LinAlgError:
-            return self._safe(v, "singular", state)
-        if not np.isfinite(tau_cf).all():
-            return self._safe(v, "singular", state)
         bounds = self._bounds(state)
+        # the QP path without fast path or supervisor needs the closed form only to fall back
+        lazy = self.solver_name == "qp" and not self.fast_path and self.supervisor is None
+        tau_cf = None if lazy else self._closed_form(state, ref)
+        if not lazy and tau_cf is None:
+            return self._safe(v, "singular", state)
         if self.solver_name == "qp" and self.supervisor is not None:
             cf_binds = bool((tau_cf < bounds.tau_lo).any() or (tau_cf > bounds.tau_hi).any())
             error = abs(f_n - float(target.force)) if in_contact else 0.0
@@ -437,19 +436,38 @@ class HybridController:
             for i in range(self.n)
         ]
 
+    def _closed_form(self, state: RobotState, ref: Reference) -> np.ndarray | None:
+        """The law's τ, or None where it is undefined (singular J: a fault)."""
+        try:
+            tau = self._law(state, ref).tau
+        except np.linalg.LinAlgError:
+            return None
+        return tau if np.isfinite(tau).all() else None
+
     def _solve_qp(
-        self, state: RobotState, ref: Reference, bounds: Bounds, tau_cf: np.ndarray
+        self, state: RobotState, ref: Reference, bounds: Bounds, tau_cf: np.ndarray | None
     ) -> Command:
         form = self.formulation
         contact = ref.normal is not None
         self.last_problem = self.last_solution = None
-        if self.fast_path and self._closed_form_feasible(tau_cf, state, ref, bounds):
+        if (
+            self.fast_path
+            and tau_cf is not None
+            and self._closed_form_feasible(tau_cf, state, ref, bounds)
+        ):
             return self._finish(tau_cf, ref, "fast_path", (), (), None, 0, ref.f_star)
-        problem = form.build(state, ref, bounds, self.weights)
+        try:
+            problem = form.build(state, ref, bounds, self.weights)
+        except np.linalg.LinAlgError:
+            return self._safe(state.v, "singular", state)
         result = self._solvers[contact].solve(problem)
         self.last_problem, self.last_solution = problem, result.x
-        clipped = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
+        if tau_cf is None and (not result.ok or result.active or result.status != "solved"):
+            tau_cf = self._closed_form(state, ref)  # needed below: fallback, degraded levels
+            if tau_cf is None:
+                return self._safe(state.v, "singular", state)
         if not result.ok:
+            clipped = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
             return self._finish(
                 clipped,
                 ref,
@@ -477,8 +495,11 @@ class HybridController:
         )
         if contact and abs(f_cmd - f_reachable) > self.force_tolerance:
             if self.force_fallback:
+                tau_cf = self._closed_form(state, ref) if tau_cf is None else tau_cf
+                if tau_cf is None:
+                    return self._safe(state.v, "singular", state)
                 return self._finish(
-                    clipped,
+                    np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi),
                     ref,
                     "fallback",
                     active,

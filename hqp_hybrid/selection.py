@@ -30,13 +30,19 @@ def selection_matrices(normal: np.ndarray | None, m: int) -> tuple[np.ndarray, n
 def tangent_basis(normal: np.ndarray | None, m: int) -> np.ndarray:
     """Orthonormal basis T of range(S_p) as columns (m × (m − 1), or I in free space).
 
-    S_p = T Tᵀ: the motion task's rows Tᵀ(·) have full rank, which the QP needs.
+    S_p = T Tᵀ: the motion task's rows Tᵀ(·) have full rank, which the QP needs. The first two
+    columns are the Householder reflector's (H e₀ = ±ν, so its other columns span ν⊥ exactly);
+    for m = 6 the rotation block is the identity.
     """
     if normal is None:
         return np.eye(m)
-    nu = padded_normal(np.asarray(normal, dtype=float), m)
-    # Householder reflector H with H e₀ = ±ν: its other columns span ν⊥ (exactly orthonormal).
+    nu = np.asarray(normal, dtype=float)
     v = nu.copy()
-    v[0] += np.copysign(1.0, nu[0] if nu[0] != 0 else 1.0)
-    h = np.eye(m) - 2.0 * np.outer(v, v) / float(v @ v)
-    return h[:, 1:]
+    v[0] += 1.0 if nu[0] >= 0 else -1.0
+    h = np.eye(3) - (2.0 / float(v @ v)) * np.outer(v, v)
+    if m == 3:
+        return h[:, 1:]
+    T = np.zeros((6, 5))
+    T[:3, :2] = h[:, 1:]
+    T[3:, 2:] = np.eye(3)
+    return T
