@@ -27,6 +27,11 @@ def selection_matrices(normal: np.ndarray | None, m: int) -> tuple[np.ndarray, n
     return np.eye(m) - s_f, s_f
 
 
+_EYE3 = np.eye(3)
+_POSE_T = np.zeros((6, 5))
+_POSE_T[3:, 2:] = _EYE3
+
+
 def tangent_basis(normal: np.ndarray | None, m: int) -> np.ndarray:
     """Orthonormal basis T of range(S_p) as columns (m × (m − 1), or I in free space).
 
@@ -39,10 +44,9 @@ def tangent_basis(normal: np.ndarray | None, m: int) -> np.ndarray:
     nu = np.asarray(normal, dtype=float)
     v = nu.copy()
     v[0] += 1.0 if nu[0] >= 0 else -1.0
-    h = np.eye(3) - (2.0 / float(v @ v)) * np.outer(v, v)
+    h = _EYE3 - (2.0 / float(v @ v)) * np.outer(v, v)
     if m == 3:
         return h[:, 1:]
-    T = np.zeros((6, 5))
+    T = _POSE_T.copy()
     T[:3, :2] = h[:, 1:]
-    T[3:, 2:] = np.eye(3)
     return T

@@ -53,7 +53,11 @@ class QPK(Formulation):
     def _wrench_map(self, state: RobotState) -> np.ndarray:
         """W = (J Jᵀ)⁻¹ J, computed once per tick's state."""
         if self._cache is None or self._cache[0] is not state:  # holds state: no id reuse
-            self._cache = (state, np.linalg.solve(state.J @ state.J.T, state.J))
+            J = state.J
+            _, W, info = lapack.dposv(J @ J.T, J)  # Cholesky solve of (J Jᵀ) W = J
+            if info != 0:
+                raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
+            self._cache = (state, W)
         return self._cache[1]
 
     def build(
