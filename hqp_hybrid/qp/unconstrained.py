@@ -46,7 +46,7 @@ def kkt_solution(
     weights: tuple[float, ...],
     strict: bool,
 ) -> FloatArray | None:
-    """The same point from one KKT solve, when the hierarchy is regular.
+    """The same point from one KKT solve (LU), when the hierarchy is regular.
 
     Strict: if E and every level but the last can be met together (their stacked rows R have
     full row rank), each of those levels reaches residual 0, which is its optimum, so the
@@ -85,9 +85,6 @@ def kkt_solution(
     pivots = np.abs(np.diag(lu))
     if pivots.min() <= _PIVOT_TOL * pivots.max():  # (nearly) singular: dependent rows
         return None
-    res = rhs - K @ sol
-    if np.abs(res).max() > 1e-13 * (1.0 + np.abs(rhs).max()):  # one refinement step
-        sol = sol + lapack.dgetrs(lu, piv, res)[0]
     if not np.isfinite(sol).all():
         return None
     return sol[:n]
