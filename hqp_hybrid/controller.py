@@ -241,6 +241,15 @@ class HybridController:
         self._hi_names = [f"tau_max[{i}]" for i in range(n)]
         self._lo_names = [f"tau_min[{i}]" for i in range(n)]
         self._rate_names = [f"tau_rate[{i}]" for i in range(n)]
+        self._static_bounds = Bounds(
+            -self.torque_limits,
+            self.torque_limits.copy(),
+            self._lo_names,
+            self._hi_names,
+            max_force=self.max_force,
+        )
+        for arr in (self._static_bounds.tau_lo, self._static_bounds.tau_hi):
+            arr.flags.writeable = False  # shared by every tick
         self.last_problem: Problem | None = None
         self.last_solution: np.ndarray | None = None
         self._tau_prev: np.ndarray | None = None
@@ -401,6 +410,8 @@ class HybridController:
 
     def _bounds(self, state: RobotState) -> Bounds:
         lim = self.torque_limits
+        if self.rate is None and not self.joint_limits:  # the same every tick
+            return self._static_bounds
         lo, hi = -lim.copy(), lim.copy()
         lo_names, hi_names = list(self._lo_names), list(self._hi_names)
         if self.rate is not None and self._tau_prev is not None:

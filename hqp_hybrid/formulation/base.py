@@ -38,6 +38,11 @@ class Bounds:
     qdd_lo_names: list[str] | None = None
     qdd_hi_names: list[str] | None = None
     max_force: float | None = None
+    tau_pairs: list[tuple[str, str]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.tau_pairs is None:  # (lower, upper) names per joint, as the solver takes them
+            self.tau_pairs = list(zip(self.tau_lo_names, self.tau_hi_names, strict=True))
 
 
 @dataclass

@@ -101,7 +101,7 @@ class QPD(Formulation):
             u=bounds.tau_hi - tau_b,
             lb=lb,
             ub=ub,
-            ineq_names=list(zip(bounds.tau_lo_names, bounds.tau_hi_names, strict=True)),
+            ineq_names=bounds.tau_pairs,
             bound_names=self._bound_names(bounds, contact),
         )
 

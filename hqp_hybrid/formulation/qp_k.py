@@ -43,6 +43,8 @@ class QPK(Formulation):
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
         self._cache: tuple[RobotState, np.ndarray] | None = None
+        self._no_rows = np.zeros((0, n))
+        self._no_limits = np.zeros(0)
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
@@ -68,16 +70,16 @@ class QPK(Formulation):
         F_cmd = ref.S_p @ ref.w_p - ref.f_star * ref.nu - ref.compensation
         levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         rows_c: list[np.ndarray] = []
-        lo: list[np.ndarray] = []
-        hi: list[np.ndarray] = []
+        lo: list[float | np.ndarray] = []
+        hi: list[float | np.ndarray] = []
         names: list[tuple[str, str]] = []
         if ref.normal is not None:
-            a_n = ref.nu @ W
-            levels["force"] = (a_n[None, :], np.array([ref.nu @ Wh - ref.f_star]))
-            rows_c.append(a_n[None, :])
-            f_max = np.inf if bounds.max_force is None else bounds.max_force
-            lo.append(np.array([ref.nu @ Wh - f_max]))
-            hi.append(np.array([ref.nu @ Wh]))
+            a_n = (ref.nu @ W)[None, :]
+            nu_Wh = float(ref.nu @ Wh)
+            levels["force"] = (a_n, np.array([nu_Wh - ref.f_star]))
+            rows_c.append(a_n)
+            lo.append(nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force))
+            hi.append(nu_Wh)
             names.append(("f_max", "f_n>=0"))  # νᵀWτ low: pushing hard; high: pulling
         Tt = ref.T.T
         levels["motion"] = (Tt @ W, Tt @ (Wh + F_cmd))
@@ -90,19 +92,23 @@ class QPK(Formulation):
             lo.append(bounds.qdd_lo + offset)
             hi.append(bounds.qdd_hi + offset)
             names.extend(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
-        n_in = sum(r.shape[0] for r in rows_c)
-        C = np.vstack(rows_c) if rows_c else np.zeros((0, self.n))
+        if not rows_c:
+            C, c_lo, c_hi = self._no_rows, self._no_limits, self._no_limits
+        elif len(rows_c) == 1 and not self.joint_limits:  # the contact row alone
+            C, c_lo, c_hi = rows_c[0], np.array(lo), np.array(hi)
+        else:
+            C, c_lo, c_hi = np.vstack(rows_c), np.hstack(lo), np.hstack(hi)
         return Problem(
             levels=self.ordered(levels, weights),
-            E=np.zeros((0, self.n)),
-            e=np.zeros(0),
+            E=self._no_rows,
+            e=self._no_limits,
             C=C,
-            l=np.concatenate(lo) if n_in else np.zeros(0),
-            u=np.concatenate(hi) if n_in else np.zeros(0),
+            l=c_lo,
+            u=c_hi,
             lb=bounds.tau_lo,
             ub=bounds.tau_hi,
             ineq_names=names,
-            bound_names=list(zip(bounds.tau_lo_names, bounds.tau_hi_names, strict=True)),
+            bound_names=bounds.tau_pairs,
         )
 
     def torque(self, x: np.ndarray, state: RobotState, ref: Reference) -> np.ndarray:

@@ -79,7 +79,7 @@ def kkt_solution(
     K[:n, n:] = R.T
     K[n:, :n] = R
     rhs = np.concatenate([g, *r])
-    lu, piv, sol, info = lapack.dgesv(K, rhs)
+    lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
     pivots = np.abs(np.diag(lu))
