@@ -17,6 +17,7 @@ is q̈ = J̄ (S_p a_p − J̇q̇) + N̄ q̈₀, f = f*, whose τ(x) is law D ter
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from hqp_hybrid.formulation.base import Bounds, Dims, Evaluation, Formulation
 from hqp_hybrid.laws import Reference
@@ -35,6 +36,12 @@ class QPD(Formulation):
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
         self._no_names = [("", "")] * n
+        self._eye = np.eye(n)
+        self._no_rows = np.zeros((0, n))
+        self._no_limits = np.zeros(0)
+        self._force_row = np.zeros((1, n + 1))
+        self._force_row[0, n] = 1.0
+        self._force_row.flags.writeable = False
 
     def dims(self, contact: bool) -> Dims:
         rows = {
@@ -56,33 +63,41 @@ class QPD(Formulation):
         contact = ref.normal is not None
         n_var = n + (1 if contact else 0)
         J, M = state.J, state.M
-        L_t = np.linalg.cholesky(M).T  # L_Mᵀ
+        L_t, info = lapack.dpotrf(M)  # upper U with M = Uᵀ U, i.e. L_Mᵀ
+        if info != 0:
+            raise np.linalg.LinAlgError("M(q) is not positive definite")
         qdd0 = ref.posture
         levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
         def pad(a: np.ndarray) -> np.ndarray:
-            return np.hstack((a, np.zeros((a.shape[0], 1)))) if contact else a
+            """a with a zero column for f (contact mode)."""
+            if not contact:
+                return a
+            out = np.zeros((a.shape[0], n_var))
+            out[:, :n] = a
+            return out
 
         Tt = ref.T.T
         levels["motion"] = (pad(Tt @ J), Tt @ (ref.a_p - state.dJv))
         if self.weighted:
             JMi = J @ state.M_inv
             J_bar = JMi.T @ np.linalg.inv(JMi @ J.T)  # M⁻¹ Jᵀ Λ
-            P = L_t @ (np.eye(n) - J_bar @ J)
+            P = L_t @ (self._eye - J_bar @ J)
             levels["posture"] = (pad(P), P @ qdd0)
         else:
             levels["posture"] = (pad(L_t), L_t @ qdd0)
         tau_b = self._bias_torque(state, ref)
         if contact:
-            a_f = np.zeros((1, n_var))
-            a_f[0, n] = 1.0
-            levels["force"] = (a_f, np.array([ref.f_star]))
-            E = np.hstack((ref.nu @ J, [0.0]))[None, :]
+            levels["force"] = (self._force_row, np.array([ref.f_star]))
+            E = np.zeros((1, n_var))
+            E[0, :n] = ref.nu @ J
             e = np.array([-ref.nu @ state.dJv])
-            C = np.hstack((M, -(J.T @ ref.nu)[:, None]))
+            C = np.empty((n, n_var))
+            C[:, :n] = M
+            C[:, n] = -(J.T @ ref.nu)
         else:
-            E = np.zeros((0, n_var))
-            e = np.zeros(0)
+            E = self._no_rows
+            e = self._no_limits
             C = M
         lb = np.full(n_var, -np.inf)
         ub = np.full(n_var, np.inf)
