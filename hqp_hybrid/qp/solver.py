@@ -165,14 +165,7 @@ class HierarchicalSolver:
         hard = HardRows(G0, limits, norms)
         if self.equality_first:  # active-set start with an empty working set
             x = equality_solution(chk.E, chk.e, chk.A, chk.b, chk.weights, self.mode == "strict")
-            if (
-                x is not None
-                and satisfies(x, chk.C, chk.l, chk.u, chk.lb, chk.ub)
-                and (
-                    not chk.E.shape[0]
-                    or np.abs(chk.E @ x - chk.e).max() <= 1e-9 * (1.0 + np.abs(chk.e).max())
-                )
-            ):
+            if x is not None and satisfies(x, chk.C, chk.l, chk.u, chk.lb, chk.ub):
                 active = active_rows(x, hard, self._names(problem), self.active_tol)
                 return self._result(x, "solved", chk, n_levels, active, 0)
         red = initial_reduction(chk.E, chk.e, self.n_var, G0.shape[0], self.settings)

@@ -82,7 +82,7 @@ def kkt_solution(
     lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
-    pivots = np.abs(np.diag(lu))
+    pivots = np.abs(lu.diagonal())
     if pivots.min() <= _PIVOT_TOL * pivots.max():  # (nearly) singular: dependent rows
         return None
     if not np.isfinite(sol).all():
@@ -111,6 +111,8 @@ def equality_solution(
         if out is None:
             return None
         x, Z = out
+        if np.abs(E @ x - e).max() > 1e-9 * (1.0 + np.abs(e).max()):
+            return None  # E x = e has no solution: the cascade reports it
     else:
         x, Z = np.zeros(n), np.eye(n)
     if strict:
