@@ -4,10 +4,11 @@ With W = (J Jᵀ)⁻¹ J, the wrench that τ produces is F(τ) = W (τ − h). L
 
 - force   νᵀ F(τ) = νᵀ F_cmd = −f*                    (1 row, contact only)
 - motion  Tᵀ F(τ) = Tᵀ F_cmd                          (m − 1 rows; m in free mode)
-- posture Zᵀ (τ − h − τ_post) = 0                     (n − m rows; Z Zᵀ = N_K)
+- posture N_K (τ − h − τ_post) = 0                    (n rows of rank n − m; none if n = m)
 
-T is an orthonormal basis of range(S_p) and Z one of null(J), so each level has full row rank and
-‖Tᵀ r‖ = ‖S_p r‖, ‖Zᵀ r‖ = ‖N_K r‖. Their common solution is law K. Hard: τ bounds (torque and
+T is an orthonormal basis of range(S_p), so the force and motion levels have full row rank and
+‖Tᵀ r‖ = ‖S_p r‖ (the solver reduces the rank-deficient posture level itself). Their common
+solution is law K. Hard: τ bounds (torque and
 torque-rate limits), 0 ≤ −νᵀ F(τ) ≤ f_max in contact, and optionally joint position/velocity
 limits through q̈ = M⁻¹ (τ − h + Jᵀ F_c).
 """
@@ -23,15 +24,6 @@ from hqp_hybrid.qp import Problem
 from hqp_hybrid.state import RobotState
 
 
-def null_space_basis(J: np.ndarray) -> np.ndarray:
-    """Orthonormal basis of null(J) as columns, n × (n − m) (J m×n of full row rank), from
-    LAPACK's SVD (dgesvd: a third of numpy's complete QR at these sizes)."""
-    _, _, vt, info = lapack.dgesvd(J)
-    if info != 0:
-        raise np.linalg.LinAlgError("SVD of the tool Jacobian did not converge")
-    return vt[J.shape[0] :].T
-
-
 class QPK(Formulation):
     """QP-K (variable τ)."""
 
@@ -43,12 +35,13 @@ class QPK(Formulation):
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
         self._cache: tuple[RobotState, np.ndarray] | None = None
+        self._eye = np.eye(n)
         self._no_rows = np.zeros((0, n))
         self._no_limits = np.zeros(0)
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
-        rows["posture"] = self.n - self.m
+        rows["posture"] = self.n if self.n > self.m else 0
         n_ineq = (1 if contact else 0) + (self.n if self.joint_limits else 0)
         return Dims(self.n, self.level_rows(rows), 0, n_ineq)
 
@@ -84,8 +77,8 @@ class QPK(Formulation):
         Tt = ref.T.T
         levels["motion"] = (Tt @ W, Tt @ (Wh + F_cmd))
         if self.n > self.m:
-            Z = null_space_basis(state.J)
-            levels["posture"] = (Z.T, Z.T @ (state.h + ref.posture))
+            N_K = self._eye - state.J.T @ W  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
+            levels["posture"] = (N_K, N_K @ (state.h + ref.posture))
         if self.joint_limits:
             offset = state.M_inv @ (state.h - state.J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
             rows_c.append(state.M_inv)
