@@ -36,7 +36,6 @@ class QPD(Formulation):
         super().__init__(n, m, order, weighted)
         self.joint_limits = joint_limits
         self._no_names = [("", "")] * n
-        self._eye = np.eye(n)
         self._no_rows = np.zeros((0, n))
         self._no_limits = np.zeros(0)
         self._force_row = np.zeros((1, n + 1))
@@ -81,8 +80,8 @@ class QPD(Formulation):
         levels["motion"] = (pad(Tt @ J), Tt @ (ref.a_p - state.dJv))
         if self.weighted:
             JMi = J @ state.M_inv
-            J_bar = JMi.T @ np.linalg.inv(JMi @ J.T)  # M⁻¹ Jᵀ Λ
-            P = L_t @ (self._eye - J_bar @ J)
+            Lam_JMi = np.linalg.solve(JMi @ J.T, JMi)  # Λ J M⁻¹ = J̄ᵀ
+            P = L_t - (L_t @ Lam_JMi.T) @ J  # L_Mᵀ N̄, N̄ = I − J̄ J
             levels["posture"] = (pad(P), P @ qdd0)
         else:
             levels["posture"] = (pad(L_t), L_t @ qdd0)
