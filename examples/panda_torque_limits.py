@@ -18,6 +18,17 @@ Controller options used by both runs (documented in ``HybridController``): ``max
 and ``max_rotation_error`` = 0.05 rad clamp the motion errors, which bounds the motion level's
 demand once a limit has cost tracking (without it the strict QP winds up: kp = 3950 on a 5 mm
 lag asks 20 m/s², the self-motion runs away and the tool lifts off, 166 mode switches).
+The cap case (``CAP_CASE``) adds ``torque_rate_limit`` = 1000 N·m/s, the Panda's own
+joint-torque rate limit (libfranka's ``kMaxTorqueRate``): a hard row |τ − τ_prev| ≤ 1 N·m per
+tick, for both runs. Under the cap it
+stops the strict QP's chatter: once joint 2 sits on its limit the last redundant degree of
+freedom belongs to the limits, and joints 1 and 3 swung from −limit to +limit between ticks
+(force RMS 0.352 N, max error 3.55 N without it; 0.224 N, 1.82 N with it; the clipped law
+never reaches the rate limit). Measured, QP force RMS per rate (N·m/s): 600 → 0.92 N with 26
+mode switches, 700-900 → 0.19 N, 1000 → 0.22 N, 1200 → 0.24 N, 1500 → 0.50 N, none → 0.35 N:
+a window around the hardware's value, not a knob that only gets better. The over-demand case
+and the scan run without it (with it, the over-demand case's supervised QP switches mode 8 times
+and some clipped ticks on a limit go unreported: not measured further).
 
 The scan prints, per (cap, frequency), both runs and a verdict: ``QP wins`` (force RMS at least
 2× smaller, no chattering), ``tie`` (within 10 % or both below 0.05 N), ``QP loses`` (worse by
@@ -51,6 +62,10 @@ DURATION = 3.0
 #: max_force of the over-demand case (N).
 OVER_DEMAND_MAX_FORCE = 30.0
 OPTIONS = dict(max_error=0.002, max_rotation_error=0.05)
+#: The Panda's joint-torque rate limit (N·m/s, libfranka's ``kMaxTorqueRate``): the cap case's.
+PANDA_TORQUE_RATE = 1000.0
+#: The cap case's extra arguments to :func:`scenario` (see the module docstring).
+CAP_CASE = dict(torque_rate_limit=PANDA_TORQUE_RATE)
 #: Issue 3's targets for the cap case.
 TARGET_RATIO, TARGET_PEAK, TARGET_SWITCHES = 5.0, 12.0, 2
 
@@ -63,14 +78,18 @@ def scenario(
     duration: float = DURATION,
     max_force: float | None = None,
     supervisor: Supervisor | None = None,
+    torque_rate_limit: float | None = None,
 ) -> Scenario:
     """The wipe of ``panda_wipe`` (law D, pose task, 10 N, μ = 0.2) at ``start`` with every
     torque limit at ``cap`` × the URDF's; ``solver`` is ``"qp"`` (strict) or ``"closed-form"``
-    (clipped to the same limits); ``supervisor`` is the QP's floor (ignored for the clipped run)."""
+    (clipped to the same limits); ``supervisor`` is the QP's floor (ignored for the clipped run);
+    ``torque_rate_limit`` (N·m/s) bounds |τ̇| in both runs (None: no bound)."""
     robot = hh.Robot.load("panda")
     options = dict(OPTIONS)
     if supervisor is not None and solver == "qp":
         options["supervisor"] = supervisor
+    if torque_rate_limit is not None:
+        options["torque_rate_limit"] = torque_rate_limit
     return Scenario(
         robot=robot,
         surface=hh.Plane(point=start, normal=(0.0, 0.0, 1.0)),
@@ -263,9 +282,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="cap case and a 2-row scan")
     parser.add_argument("--no-scan", action="store_true", help="only the cap case")
     args = parser.parse_args(argv)
-    pair = run_pair(f"Panda wipe at {START}, cap {CAP}×, {FREQUENCY:g} Hz circle")
+    pair = run_pair(f"Panda wipe at {START}, cap {CAP}×, {FREQUENCY:g} Hz circle", **CAP_CASE)
     text, ok = cap_table(pair)
-    print(f"Cap case: table point {START}, every limit at {CAP}× the URDF's, {FREQUENCY:g} Hz")
+    print(
+        f"Cap case: table point {START}, every limit at {CAP}× the URDF's, {FREQUENCY:g} Hz, "
+        f"torque rate ≤ {PANDA_TORQUE_RATE:g} N·m/s"
+    )
     print(text)
     if args.plot:
         print(f"plot: {plot_pair(pair, args.plot)}")

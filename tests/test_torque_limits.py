@@ -35,7 +35,7 @@ ex = _module()
 
 @cache
 def cap_pair():
-    return ex.run_pair("cap")
+    return ex.run_pair("cap", **ex.CAP_CASE)
 
 
 @cache
@@ -60,22 +60,36 @@ def test_cap_case_qp_keeps_the_force_better_than_clipping() -> None:
     assert q.torque_violation_steps == 0 and c.torque_violation_steps == 0
     assert q.touchdown_peak <= ex.TARGET_PEAK
     assert q.mode_switches <= ex.TARGET_SWITCHES
-    # reached: 0.352 N against 1.412 N (4.0×); the issue's 5× is the xfail below
-    assert q.force_rms * 3.5 <= c.force_rms, (q.force_rms, c.force_rms)
+    # measured: 0.224 N against 1.412 N (6.3×) with the Panda's 1000 N·m/s torque-rate limit
+    assert q.force_rms * ex.TARGET_RATIO <= c.force_rms, (q.force_rms, c.force_rms)
     assert pair.verdict() == "QP wins"
     _reported_on_the_tick(pair.qp)
     _reported_on_the_tick(pair.clipped)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 4.0× (QP 0.352 N, clipped 1.412 N RMS)")
 def test_cap_case_force_rms_five_times_smaller() -> None:
     q, c = cap_pair().qp.metrics(), cap_pair().clipped.metrics()
     assert q.force_rms * ex.TARGET_RATIO <= c.force_rms
+    assert q.force_max <= 2.5, q.force_max  # measured 1.82 N (3.55 N without the rate limit)
+    assert float(cap_pair().qp.f_n.max()) <= ex.TARGET_PEAK
+
+
+def test_cap_table_meets_every_target() -> None:
+    text, ok = ex.cap_table(cap_pair())
+    assert ok and "MISSED" not in text, text
+
+
+@cache
+def cap_qp_without_rate_limit():
+    return ex.run(ex.scenario("qp"), progress=False)
 
 
 def test_cap_table_flags_a_missed_target() -> None:
-    text, ok = ex.cap_table(cap_pair())
-    assert "MISSED" in text and not ok  # the 5× ratio; a checker that never fails is no check
+    """Without the torque-rate limit the strict QP chatters on the limits (measured 0.352 N,
+    4.0×): the checker must say so; a checker that never fails is no check."""
+    pair = ex.Pair("cap, no rate limit", cap_qp_without_rate_limit(), cap_pair().clipped)
+    text, ok = ex.cap_table(pair)
+    assert "MISSED" in text and not ok
 
 
 # --- over-demand: the circle's far side needs 1.10× the cap at rest --------------------------
