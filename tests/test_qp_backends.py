@@ -79,7 +79,8 @@ def test_daqp_regularised_nearly_singular_hessian_task_value_is_exact():
         H = np.outer(a, a) / scale + eps * np.eye(6)
         exact = a / (a @ a + eps * scale)  # a is an eigenvector of H
         out = make_backend("daqp", 6, 6, 100, 1e-9).solve(
-            H, -a / scale, np.eye(6), np.full(6, -1e3), np.full(6, 1e3))
+            H, -a / scale, np.eye(6), np.full(6, -1e3), np.full(6, 1e3)
+        )
         if ok:
             assert out.status == "solved"
             assert abs(a @ out.z - a @ exact) <= 1e-14

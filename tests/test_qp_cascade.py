@@ -68,8 +68,11 @@ def test_rank_deficient_levels_like_the_controller(backend):
         Sf = np.outer(nu, nu)
         Sp = np.eye(3) - Sf
         Nk = np.eye(n) - np.linalg.pinv(J) @ J
-        levels = [(Sf @ J, Sf @ rng.normal(size=3)), (Sp @ J, Sp @ rng.normal(size=3)),
-                  (Nk, Nk @ rng.normal(size=n))]
+        levels = [
+            (Sf @ J, Sf @ rng.normal(size=3)),
+            (Sp @ J, Sp @ rng.normal(size=3)),
+            (Nk, Nk @ rng.normal(size=n)),
+        ]
         res = solver.solve(problem_of(levels))
         assert res.ok and res.levels_solved == 3
         assert rel_err(res.x, null_space_reference(levels, n)) <= 1e-9
@@ -82,10 +85,11 @@ def test_hard_equalities_are_kept_and_levels_live_in_their_null_space(backend):
     n, k = 9, 2
     E = well_conditioned(rng, k, n)
     e = rng.normal(size=k)
-    levels = [(well_conditioned(rng, 3, n), rng.normal(size=3)),
-              (well_conditioned(rng, 4, n), rng.normal(size=4))]
-    res = HierarchicalSolver(n, [3, 4], n_eq=k, backend=backend).solve(
-        problem_of(levels, E=E, e=e))
+    levels = [
+        (well_conditioned(rng, 3, n), rng.normal(size=3)),
+        (well_conditioned(rng, 4, n), rng.normal(size=4)),
+    ]
+    res = HierarchicalSolver(n, [3, 4], n_eq=k, backend=backend).solve(problem_of(levels, E=E, e=e))
     assert res.ok
     ref = null_space_reference([(E, e), *levels], n)
     assert rel_err(res.x, ref) <= 1e-9
@@ -112,8 +116,18 @@ def independent_level_value(levels, k, x, C, l, u, lb, ub, solvers):  # noqa: E7
         opts = {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iter": 100_000} if solver == "proxqp" else {}
         for delta in (0.0, 1e-10, 1e-9, 1e-8):
             h = np.concatenate([u, -l]) + delta
-            y = qpsolvers.solve_qp(P, -A.T @ b, G[keep], h[keep], Aeq, beq, lb - delta,
-                                   ub + delta, solver=solver, **opts)
+            y = qpsolvers.solve_qp(
+                P,
+                -A.T @ b,
+                G[keep],
+                h[keep],
+                Aeq,
+                beq,
+                lb - delta,
+                ub + delta,
+                solver=solver,
+                **opts,
+            )
             if y is not None:
                 return 0.5 * float(np.sum((A @ y - b) ** 2)), delta
     raise AssertionError(f"independent solves of level {k} failed ({solvers})")
@@ -144,8 +158,11 @@ def test_inequalities_are_never_violated_and_each_level_is_lexicographically_opt
         n_active += len(res.active)
         for k in range(3):
             ours = 0.5 * res.level_residuals[k] ** 2
-            others = ("proxqp", "quadprog") if backend == "qpsolvers:quadprog" else (
-                "quadprog", "proxqp")
+            others = (
+                ("proxqp", "quadprog")
+                if backend == "qpsolvers:quadprog"
+                else ("quadprog", "proxqp")
+            )
             best, delta = independent_level_value(levels, k, x, C, l, u, lb, ub, others)
             # ours is feasible for the independent problem, so ours >= best up to its
             # tolerance; the slack covers the relaxation δ (measured gap ≤ 150 δ)
@@ -160,10 +177,16 @@ def test_active_names_the_binding_rows_and_sides(backend):
     A = np.eye(n)
     b = np.array([5.0, -5.0, 0.5, 0.0])
     C = np.array([[1.0, 0.0, 1.0, 0.0]])
-    prob = Problem(levels=[Level("task", A, b)], C=C, l=np.array([-np.inf]),
-                   u=np.array([1.2]), lb=np.full(n, -1.0), ub=np.full(n, 1.0),
-                   ineq_names=["sum_max"],
-                   bound_names=[("x_min[0]", "x_max[0]"), ("x_min[1]", "x_max[1]"), "x2", "x3"])
+    prob = Problem(
+        levels=[Level("task", A, b)],
+        C=C,
+        l=np.array([-np.inf]),
+        u=np.array([1.2]),
+        lb=np.full(n, -1.0),
+        ub=np.full(n, 1.0),
+        ineq_names=["sum_max"],
+        bound_names=[("x_min[0]", "x_max[0]"), ("x_min[1]", "x_max[1]"), "x2", "x3"],
+    )
     res = HierarchicalSolver(n, [n], n_ineq=1, backend=backend).solve(prob)
     assert res.ok
     # optimum: x1 = −1 (bound), x0 + x2 = 1.2 with x0 ≤ 1 → x0 = 1 − … project: minimise
@@ -180,8 +203,11 @@ def test_a_lower_level_that_cannot_be_solved_keeps_the_previous_level():
     # level 2 wants every coordinate far outside the box: many bounds to activate
     A2 = np.eye(n)
     b2 = 10.0 * np.sign(rng.normal(size=n))
-    prob = Problem(levels=[Level("one", A1, np.array([0.1])), Level("two", A2, b2)],
-                   lb=-np.ones(n), ub=np.ones(n))
+    prob = Problem(
+        levels=[Level("one", A1, np.array([0.1])), Level("two", A2, b2)],
+        lb=-np.ones(n),
+        ub=np.ones(n),
+    )
     res = HierarchicalSolver(n, [1, n], backend="daqp", max_iter=2).solve(prob)
     assert res.ok and res.levels_solved == 1 and res.status == "max_iter"
     assert abs(res.x[0] - 0.1) <= 1e-12
@@ -192,13 +218,17 @@ def test_a_lower_level_that_cannot_be_solved_keeps_the_previous_level():
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_empty_levels_are_skipped_and_a_problem_without_levels_is_a_feasibility_projection(
-        backend):
+def test_empty_levels_are_skipped_and_a_problem_without_levels_is_a_feasibility_projection(backend):
     n = 5
     C = np.ones((1, n))
-    prob = Problem(levels=[Level("none", np.zeros((0, n)), np.zeros(0))], C=C,
-                   l=np.array([2.0]), u=np.array([np.inf]), lb=np.full(n, -1.0),
-                   ub=np.full(n, 1.0))
+    prob = Problem(
+        levels=[Level("none", np.zeros((0, n)), np.zeros(0))],
+        C=C,
+        l=np.array([2.0]),
+        u=np.array([np.inf]),
+        lb=np.full(n, -1.0),
+        ub=np.full(n, 1.0),
+    )
     res = HierarchicalSolver(n, [0], n_ineq=1, backend=backend).solve(prob)
     assert res.ok and res.levels_solved == 1 and res.status == "solved"
     # minimum-norm point of {Σx ≥ 2, |x| ≤ 1}: x = 0.4 · 1
@@ -223,8 +253,10 @@ def test_warm_started_solver_gives_the_cold_answer_on_a_trajectory(backend):
 def degenerate_case(rng, t, n=8):
     """Tight boxes and rows that random targets push against: vertices with more active
     rows than free directions, half of them with the controller's rank-deficient levels."""
-    levels = [(rng.normal(size=(r, n)), 3.0 * rng.normal(size=r))
-              for r in [(3, 3, 8), (1, 2, 5), (3, 5, 8)][t % 3]]
+    levels = [
+        (rng.normal(size=(r, n)), 3.0 * rng.normal(size=r))
+        for r in [(3, 3, 8), (1, 2, 5), (3, 5, 8)][t % 3]
+    ]
     if t % 2:
         J = rng.normal(size=(3, n))
         nu = rng.normal(size=3)
@@ -232,11 +264,19 @@ def degenerate_case(rng, t, n=8):
         Sf = np.outer(nu, nu)
         Sp = np.eye(3) - Sf
         Nk = np.eye(n) - np.linalg.pinv(J) @ J
-        levels = [(Sf @ J, Sf @ (3.0 * rng.normal(size=3))),
-                  (Sp @ J, Sp @ (3.0 * rng.normal(size=3))), (Nk, Nk @ (3.0 * rng.normal(size=n)))]
+        levels = [
+            (Sf @ J, Sf @ (3.0 * rng.normal(size=3))),
+            (Sp @ J, Sp @ (3.0 * rng.normal(size=3))),
+            (Nk, Nk @ (3.0 * rng.normal(size=n))),
+        ]
     C = rng.normal(size=(4, n))
-    hard = dict(C=C, l=np.full(4, -np.inf), u=rng.uniform(0.5, 3.0, 4),
-                lb=-rng.uniform(0.3, 2.0, n), ub=rng.uniform(0.3, 2.0, n))
+    hard = dict(
+        C=C,
+        l=np.full(4, -np.inf),
+        u=rng.uniform(0.5, 3.0, 4),
+        lb=-rng.uniform(0.3, 2.0, n),
+        ub=rng.uniform(0.3, 2.0, n),
+    )
     return levels, hard
 
 
@@ -251,7 +291,8 @@ def test_degenerate_vertices_are_solved_at_every_level(backend):
         levels, hard = degenerate_case(rng, t)
         dims = [A.shape[0] for A, _ in levels]
         res = HierarchicalSolver(8, dims, n_ineq=4, backend=backend).solve(
-            problem_of(levels, **hard))
+            problem_of(levels, **hard)
+        )
         if not (res.ok and res.status == "solved"):
             failures.append((t, res.status, res.levels_solved))
     assert failures == []
@@ -276,10 +317,12 @@ def test_daqp_spurious_infeasibility_is_avoided_and_retried():
     ub = x_feas + rng.uniform(0.0, 1.0, n)
     prob = problem_of(levels, lb=lb, ub=ub)
     ref = HierarchicalSolver(n, [2, 1], backend="qpsolvers:quadprog").solve(prob)
-    for settings, quirk in [(CascadeSettings(null_regularization=1e-9, fallback_tries=0), True),
-                            (CascadeSettings(null_regularization=1e-9), False),
-                            (CascadeSettings(fallback_tries=0), False),
-                            (CascadeSettings(), False)]:
+    for settings, quirk in [
+        (CascadeSettings(null_regularization=1e-9, fallback_tries=0), True),
+        (CascadeSettings(null_regularization=1e-9), False),
+        (CascadeSettings(fallback_tries=0), False),
+        (CascadeSettings(), False),
+    ]:
         solver = HierarchicalSolver(n, [2, 1], backend="daqp")
         solver.settings = settings
         res = solver.solve(prob)

@@ -18,11 +18,17 @@ N, P, K = 5, 2, 1
 def base_problem(**changes) -> Problem:
     rng = np.random.default_rng(0)
     fields = dict(
-        levels=[Level("a", rng.normal(size=(2, N)), rng.normal(size=2)),
-                Level("b", rng.normal(size=(3, N)), rng.normal(size=3))],
-        E=rng.normal(size=(K, N)), e=rng.normal(size=K),
-        C=rng.normal(size=(P, N)), l=np.array([-np.inf, -5.0]), u=np.array([5.0, np.inf]),
-        lb=np.full(N, -10.0), ub=np.full(N, 10.0),
+        levels=[
+            Level("a", rng.normal(size=(2, N)), rng.normal(size=2)),
+            Level("b", rng.normal(size=(3, N)), rng.normal(size=3)),
+        ],
+        E=rng.normal(size=(K, N)),
+        e=rng.normal(size=K),
+        C=rng.normal(size=(P, N)),
+        l=np.array([-np.inf, -5.0]),
+        u=np.array([5.0, np.inf]),
+        lb=np.full(N, -10.0),
+        ub=np.full(N, 10.0),
     )
     fields.update(changes)
     return Problem(**fields)
@@ -89,8 +95,9 @@ def test_inf_in_matrices_and_targets_is_bad_data(field, value):
 
 
 def test_infinite_limits_are_allowed():
-    prob = base_problem(l=np.full(P, -np.inf), u=np.full(P, np.inf),
-                        lb=np.full(N, -np.inf), ub=np.full(N, np.inf))
+    prob = base_problem(
+        l=np.full(P, -np.inf), u=np.full(P, np.inf), lb=np.full(N, -np.inf), ub=np.full(N, np.inf)
+    )
     res = solver().solve(prob)
     assert res.ok and res.status == "solved"
 
@@ -108,8 +115,9 @@ def test_lower_above_upper_is_bad_data(pair):
         assert res.status == "bad_data" and res.x is None, backend
 
 
-@pytest.mark.parametrize("field,value", [("l", np.inf), ("u", -np.inf), ("lb", np.inf),
-                                         ("ub", -np.inf)])
+@pytest.mark.parametrize(
+    "field,value", [("l", np.inf), ("u", -np.inf), ("lb", np.inf), ("ub", -np.inf)]
+)
 def test_a_limit_that_can_never_hold_is_bad_data(field, value):
     prob = base_problem()
     arr = getattr(prob, field).copy()
@@ -140,8 +148,15 @@ def test_infeasible_hard_constraints_are_reported(backend, capfd):
     # x0 + x1 ≥ 5 with |x| ≤ 1: no point
     C = np.zeros((P, N))
     C[0, :2] = 1.0
-    prob = base_problem(E=np.zeros((K, N)), e=np.zeros(K), C=C, l=np.array([5.0, -np.inf]),
-                        u=np.array([np.inf, np.inf]), lb=-np.ones(N), ub=np.ones(N))
+    prob = base_problem(
+        E=np.zeros((K, N)),
+        e=np.zeros(K),
+        C=C,
+        l=np.array([5.0, -np.inf]),
+        u=np.array([np.inf, np.inf]),
+        lb=-np.ones(N),
+        ub=np.ones(N),
+    )
     res = solver(backend, max_iter=200).solve(prob)
     assert not res.ok and res.x is None
     assert res.status in ("infeasible", "max_iter", "failed")
@@ -198,15 +213,18 @@ def test_wrong_shapes_raise_value_error_naming_the_argument():
         s.solve(base_problem(bound_names=["a", "b"]))
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"n_var": 0}, "n_var"),
-    ({"level_rows": [2, -1]}, "level_rows"),
-    ({"n_eq": -1}, "n_eq"),
-    ({"mode": "lexi"}, "mode='lexi'.*strict, weighted"),
-    ({"max_iter": 0}, "max_iter"),
-    ({"eps": np.nan}, "eps"),
-    ({"backend": "gurobi"}, "backend='gurobi'.*daqp"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"n_var": 0}, "n_var"),
+        ({"level_rows": [2, -1]}, "level_rows"),
+        ({"n_eq": -1}, "n_eq"),
+        ({"mode": "lexi"}, "mode='lexi'.*strict, weighted"),
+        ({"max_iter": 0}, "max_iter"),
+        ({"eps": np.nan}, "eps"),
+        ({"backend": "gurobi"}, "backend='gurobi'.*daqp"),
+    ],
+)
 def test_constructor_validates_its_arguments(kwargs, match):
     args = {"n_var": N, "level_rows": [2, 3]} | kwargs
     with pytest.raises(ValueError, match=match):
@@ -223,10 +241,14 @@ def test_solution_is_always_finite_and_feasible_when_ok(backend):
     rng = np.random.default_rng(9)
     s = solver(backend)
     for _ in range(30):
-        prob = base_problem(levels=[Level("a", 1e3 * rng.normal(size=(2, N)),
-                                          1e4 * rng.normal(size=2)),
-                                    Level("b", rng.normal(size=(3, N)), rng.normal(size=3))],
-                            lb=-rng.uniform(0, 2, N), ub=rng.uniform(0, 2, N))
+        prob = base_problem(
+            levels=[
+                Level("a", 1e3 * rng.normal(size=(2, N)), 1e4 * rng.normal(size=2)),
+                Level("b", rng.normal(size=(3, N)), rng.normal(size=3)),
+            ],
+            lb=-rng.uniform(0, 2, N),
+            ub=rng.uniform(0, 2, N),
+        )
         res = s.solve(prob)
         if res.ok:
             x = res.x

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem
 
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 BACKENDS = ("daqp", "proxqp", "qpsolvers:quadprog")
 
 
@@ -57,8 +58,9 @@ def feasible(x: np.ndarray, prob: Problem, tol: float = 1e-6) -> bool:
     lo = np.concatenate([prob.l, prob.lb])
     hi = np.concatenate([prob.u, prob.ub])
     ok_rows = np.all(np.maximum(lo - v, v - hi) <= tol * (1.0 + np.abs(v)))
-    eq = np.abs(prob.E @ x - prob.e) <= tol * (1.0 + np.abs(prob.e)
-                                               + np.abs(prob.E).sum(axis=1) * np.abs(x).max())
+    eq = np.abs(prob.E @ x - prob.e) <= tol * (
+        1.0 + np.abs(prob.e) + np.abs(prob.E).sum(axis=1) * np.abs(x).max()
+    )
     return bool(ok_rows and np.all(eq))
 
 
@@ -69,8 +71,9 @@ def test_ok_answers_are_finite_and_feasible_and_backends_agree(case):
     results = {}
     for backend in BACKENDS:
         for mode in ("strict", "weighted"):
-            res = HierarchicalSolver(n, rows, n_eq=k, n_ineq=p, mode=mode,
-                                     backend=backend).solve(prob)
+            res = HierarchicalSolver(n, rows, n_eq=k, n_ineq=p, mode=mode, backend=backend).solve(
+                prob
+            )
             results[backend, mode] = res
             assert res.status in ("solved", "infeasible", "max_iter", "failed")
             if res.ok:
@@ -88,7 +91,8 @@ def test_ok_answers_are_finite_and_feasible_and_backends_agree(case):
         strict, weighted = results[backend, "strict"], results[backend, "weighted"]
         # the weighted x is feasible, so it cannot beat the strict cascade at level 1
         assert strict.level_residuals[0] <= weighted.level_residuals[0] + 1e-6 * (
-            1.0 + weighted.level_residuals[0])
+            1.0 + weighted.level_residuals[0]
+        )
     # strict: every level is scaled on its own, so residuals agree level by level
     # (to 1e-5 absolute plus 1e-7 of the level's target: ProxQP's tolerance is relative
     # to the level's scale, up to 1e3 here)
@@ -97,36 +101,55 @@ def test_ok_answers_are_finite_and_feasible_and_backends_agree(case):
     for other in BACKENDS[1:]:
         b = np.array(results[other, "strict"].level_residuals)
         assert np.all(np.abs(a - b) <= 1e-5 * (1.0 + np.abs(a)) + 1e-7 * scale), (
-            "strict", other, a, b)
+            "strict",
+            other,
+            a,
+            b,
+        )
     # weighted: one QP whose Hessian mixes level scales up to 1e12 apart ("scaled"), so
     # compare the objective Σ w ½ r². DAQP and quadprog (active-set, exact) agree to
     # rounding; ProxQP, whose tolerance is relative to the largest scale, is only
     # compared on the other styles (measured: up to 0.2 % off on "scaled" data)
     w = np.array([lev.weight for lev in prob.levels])
-    cost = {bk: 0.5 * float(w @ np.square(results[bk, "weighted"].level_residuals))
-            for bk in BACKENDS}
+    cost = {
+        bk: 0.5 * float(w @ np.square(results[bk, "weighted"].level_residuals)) for bk in BACKENDS
+    }
     assert abs(cost["daqp"] - cost["qpsolvers:quadprog"]) <= 1e-6 * (1.0 + cost["daqp"]), cost
     if style != "scaled":
         assert abs(cost["daqp"] - cost["proxqp"]) <= 1e-6 * (1.0 + cost["daqp"]), cost
 
 
 @SETTINGS
-@given(problems(), st.sampled_from(["A", "b", "C", "l", "lb", "e"]), st.integers(0, 10**6),
-       st.sampled_from([np.nan, np.inf, -np.inf]))
+@given(
+    problems(),
+    st.sampled_from(["A", "b", "C", "l", "lb", "e"]),
+    st.integers(0, 10**6),
+    st.sampled_from([np.nan, np.inf, -np.inf]),
+)
 def test_non_finite_data_is_bad_data_or_harmless(case, field, where, value):
     n, rows, k, p, prob, _ = case
-    kwargs = dict(levels=list(prob.levels), E=prob.E, e=prob.e, C=prob.C, l=prob.l, u=prob.u,
-                  lb=prob.lb, ub=prob.ub)
-    target = prob.levels[0].A if field == "A" else prob.levels[0].b if field == "b" else \
-        kwargs[field]
+    kwargs = dict(
+        levels=list(prob.levels),
+        E=prob.E,
+        e=prob.e,
+        C=prob.C,
+        l=prob.l,
+        u=prob.u,
+        lb=prob.lb,
+        ub=prob.ub,
+    )
+    target = (
+        prob.levels[0].A if field == "A" else prob.levels[0].b if field == "b" else kwargs[field]
+    )
     if target.size == 0:
         return
     arr = target.copy()
     arr.flat[where % arr.size] = value
     if field in ("A", "b"):
         lev = prob.levels[0]
-        kwargs["levels"][0] = Level(lev.name, arr if field == "A" else lev.A,
-                                    arr if field == "b" else lev.b)
+        kwargs["levels"][0] = Level(
+            lev.name, arr if field == "A" else lev.A, arr if field == "b" else lev.b
+        )
     else:
         kwargs[field] = arr
     res = HierarchicalSolver(n, rows, n_eq=k, n_ineq=p).solve(Problem(**kwargs))

@@ -29,8 +29,10 @@ def test_jointly_solvable_levels_give_the_common_solution(backend):
         x_star = rng.normal(size=n)
         As = [full_rank(rng, r, n) for r in (3, 2, 3)]
         weights = rng.uniform(0.01, 100.0, 3)
-        levels = [Level(f"L{i}", A, A @ x_star, w) for i, (A, w) in enumerate(
-            zip(As, weights, strict=True))]
+        levels = [
+            Level(f"L{i}", A, A @ x_star, w)
+            for i, (A, w) in enumerate(zip(As, weights, strict=True))
+        ]
         res = solver.solve(Problem(levels=levels, lb=x_star - 1.0, ub=x_star + 1.0))
         assert res.ok and res.status == "solved" and res.levels_solved == 3
         assert np.max(np.abs(res.x - x_star)) <= 1e-9 * max(1.0, np.max(np.abs(x_star)))
@@ -42,8 +44,7 @@ def test_conflicting_levels_match_an_independent_weighted_qp(backend):
     """Compare with one x-space quadprog/ProxQP call on H = Σ w AᵀA, g = −Σ w Aᵀb."""
     rng = np.random.default_rng(8)
     n, p = 7, 3
-    solver = HierarchicalSolver(n, [3, 4], n_eq=1, n_ineq=p, mode="weighted",
-                                backend=backend)
+    solver = HierarchicalSolver(n, [3, 4], n_eq=1, n_ineq=p, mode="weighted", backend=backend)
     for _ in range(10):
         As = [rng.normal(size=(3, n)), rng.normal(size=(4, n))]
         bs = [3.0 * rng.normal(size=3), 3.0 * rng.normal(size=4)]
@@ -51,8 +52,15 @@ def test_conflicting_levels_match_an_independent_weighted_qp(backend):
         E, e = rng.normal(size=(1, n)), rng.normal(size=1)
         C, u = rng.normal(size=(p, n)), rng.uniform(0.5, 2.0, p)
         lb, ub = -rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
-        prob = Problem(levels=[Level("a", As[0], bs[0], ws[0]), Level("b", As[1], bs[1], ws[1])],
-                       E=E, e=e, C=C, u=u, lb=lb, ub=ub)
+        prob = Problem(
+            levels=[Level("a", As[0], bs[0], ws[0]), Level("b", As[1], bs[1], ws[1])],
+            E=E,
+            e=e,
+            C=C,
+            u=u,
+            lb=lb,
+            ub=ub,
+        )
         res = solver.solve(prob)
         assert res.ok and res.status == "solved"
         H = sum(w * A.T @ A for A, w in zip(As, ws, strict=True))
@@ -83,8 +91,11 @@ def test_strict_and_weighted_differ_when_levels_conflict():
     n = 2
     A1, b1 = np.array([[1.0, 0.0]]), np.array([1.0])
     A2, b2 = np.array([[1.0, 1.0]]), np.array([0.0])
-    prob = Problem(levels=[Level("a", A1, b1), Level("b", A2, b2)], ub=np.array([np.inf, 0.5]),
-                   lb=np.array([-np.inf, -0.5]))
+    prob = Problem(
+        levels=[Level("a", A1, b1), Level("b", A2, b2)],
+        ub=np.array([np.inf, 0.5]),
+        lb=np.array([-np.inf, -0.5]),
+    )
     strict = HierarchicalSolver(n, [1, 1]).solve(prob)
     weighted = HierarchicalSolver(n, [1, 1], mode="weighted").solve(prob)
     assert strict.level_residuals[0] == pytest.approx(0.0, abs=1e-12)
