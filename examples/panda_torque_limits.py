@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 import hqp_hybrid as hh
-from hqp_hybrid.controller import Supervisor
+from hqp_hybrid.config import Supervisor
 from hqp_hybrid.sim import run
 from hqp_hybrid.sim.paths import Circle
 from hqp_hybrid.sim.scenario import Metrics, RunLog, Scenario

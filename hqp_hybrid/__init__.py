@@ -1,6 +1,6 @@
 """hqp_hybrid: hybrid position/force control of manipulators as a hierarchical QP per tick."""
 
-from hqp_hybrid.config import Gains, Target
+from hqp_hybrid.config import Gains, Supervisor, Target
 from hqp_hybrid.controller import HybridController
 from hqp_hybrid.output import Command
 from hqp_hybrid.robot import Robot
@@ -15,6 +15,7 @@ __all__ = [
     "Plane",
     "Robot",
     "Sphere",
+    "Supervisor",
     "Surface",
     "Target",
 ]

@@ -66,3 +66,40 @@ class Target:
     rotation: np.ndarray | None = None
     angular_velocity: np.ndarray | None = None
     force: float = 0.0
+
+
+@dataclass(frozen=True)
+class Supervisor:
+    """A floor under the QP in over-demand (notes/limits.md §3): never worse than clipping.
+
+    The supervisor watches what the model cannot see, the *measured* contact: on entry it sends
+    the closed form clipped to the limits (``cmd.status == "fallback"``) with ``cmd.fault`` naming
+    why, and it goes back to the QP once the closed form has fitted the limits for a while.
+
+    Args:
+        force_error: Measured |f_n − f_d| in contact (N) above which a tick counts as bad.
+        enter_ticks: Consecutive bad ticks, with a limit binding, that enter the fallback
+            (fault ``"force_error"``).
+        lift_off: Enter at once (fault ``"lift_off"``) when contact is lost on a tick where a
+            limit binds (the QP "letting go", notes/limits.md §3 b).
+        exit_ticks: Consecutive ticks with the closed form inside the limits and the force error
+            below ``force_error`` that leave the fallback (there the QP's optimum is the closed
+            form, so the hand-back is smooth).
+
+    The defaults are the over-demand case's of ``examples/panda_torque_limits.py`` (measured:
+    never worse than clipping there). They also trip where the QP would have won (the onset of
+    both cases looks the same in the measured force): leave it off when the limits can carry the
+    task.
+    """
+
+    force_error: float = 0.5
+    enter_ticks: int = 2
+    lift_off: bool = True
+    exit_ticks: int = 300
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.force_error) or self.force_error <= 0:
+            raise ValueError(f"supervisor.force_error must be > 0 (N), got {self.force_error}")
+        for name in ("enter_ticks", "exit_ticks"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"supervisor.{name} must be >= 1, got {getattr(self, name)}")

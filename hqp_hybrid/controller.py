@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from hqp_hybrid.config import Gains, Target
+from hqp_hybrid.config import Gains, Supervisor, Target
 from hqp_hybrid.contact import ContactMonitor
 from hqp_hybrid.formulation import FORMULATIONS, Bounds, Formulation
 from hqp_hybrid.formulation.base import LEVELS
@@ -20,43 +19,6 @@ from hqp_hybrid.surfaces import Surface
 
 TASK_DIMS = {"position": 3, "pose": 6}
 DEFAULT_WEIGHTS = {"force": 1e4, "motion": 1e2, "posture": 1.0}
-
-
-@dataclass(frozen=True)
-class Supervisor:
-    """A floor under the QP in over-demand (notes/limits.md §3): never worse than clipping.
-
-    The supervisor watches what the model cannot see, the *measured* contact: on entry it sends
-    the closed form clipped to the limits (``cmd.status == "fallback"``) with ``cmd.fault`` naming
-    why, and it goes back to the QP once the closed form has fitted the limits for a while.
-
-    Args:
-        force_error: Measured |f_n − f_d| in contact (N) above which a tick counts as bad.
-        enter_ticks: Consecutive bad ticks, with a limit binding, that enter the fallback
-            (fault ``"force_error"``).
-        lift_off: Enter at once (fault ``"lift_off"``) when contact is lost on a tick where a
-            limit binds (the QP "letting go", notes/limits.md §3 b).
-        exit_ticks: Consecutive ticks with the closed form inside the limits and the force error
-            below ``force_error`` that leave the fallback (there the QP's optimum is the closed
-            form, so the hand-back is smooth).
-
-    The defaults are the over-demand case's of ``examples/panda_torque_limits.py`` (measured:
-    never worse than clipping there). They also trip where the QP would have won (the onset of
-    both cases looks the same in the measured force): leave it off when the limits can carry the
-    task.
-    """
-
-    force_error: float = 0.5
-    enter_ticks: int = 2
-    lift_off: bool = True
-    exit_ticks: int = 300
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.force_error) or self.force_error <= 0:
-            raise ValueError(f"supervisor.force_error must be > 0 (N), got {self.force_error}")
-        for name in ("enter_ticks", "exit_ticks"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"supervisor.{name} must be >= 1, got {getattr(self, name)}")
 
 
 def _vector(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -94,12 +56,17 @@ class HybridController:
         fast_path: Return the closed form without a solve when it satisfies every inequality.
         joint_limits: Add joint position/velocity limits as hard bounds on q̈.
         dt: Control period (s), for the torque-rate and joint-limit rows.
+        joint_limit_horizon: Horizon H (s) of the joint-position rows: q + q̇ H + ½ q̈ H² stays
+            within the limits.
         torque_rate_limit: |τ − τ_prev| ≤ rate·dt (N·m/s, scalar or (nv,)); None for no bound.
         force_tolerance: A force level short by more than this (N) is a fault (``"force_level"``).
         force_fallback: On a force-level fault, send the clipped closed form (never worse than
             clipping, notes/limits.md §3) instead of the QP's torque.
         safe_damping: Damping rate d of the safe command τ = g(q) − d M(q) q̇ (1/s); scaled by
             the inertia so that it is stable at 1 kHz on light wrists too (d·dt < 2).
+        max_error: Clamp of the translation error ‖e‖ (m) before the gains; None = no clamp.
+            Bounds the motion demand after a limit cost tracking (notes/limits.md §3).
+        max_rotation_error: The same for the rotation error (rad).
         supervisor: A :class:`Supervisor` (QP only): falls back to the clipped closed form while
             the measured contact shows over-demand; None (default) = off.
     """

@@ -81,11 +81,14 @@ class Formulation(ABC):
 
     law: str
 
-    def __init__(self, n: int, m: int, order: tuple[str, ...], weighted: bool) -> None:
+    def __init__(
+        self, n: int, m: int, order: tuple[str, ...], weighted: bool, joint_limits: bool
+    ) -> None:
         self.n = n
         self.m = m
         self.order = order
         self.weighted = weighted
+        self.joint_limits = joint_limits
 
     @abstractmethod
     def dims(self, contact: bool) -> Dims:

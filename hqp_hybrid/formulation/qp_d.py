@@ -33,8 +33,7 @@ class QPD(Formulation):
     def __init__(
         self, n: int, m: int, order: tuple[str, ...], weighted: bool, joint_limits: bool
     ) -> None:
-        super().__init__(n, m, order, weighted)
-        self.joint_limits = joint_limits
+        super().__init__(n, m, order, weighted, joint_limits)
         self._no_names = [("", "")] * n
         self._no_rows = np.zeros((0, n))
         self._no_limits = np.zeros(0)

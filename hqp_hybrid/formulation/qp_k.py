@@ -32,8 +32,7 @@ class QPK(Formulation):
     def __init__(
         self, n: int, m: int, order: tuple[str, ...], weighted: bool, joint_limits: bool
     ) -> None:
-        super().__init__(n, m, order, weighted)
-        self.joint_limits = joint_limits
+        super().__init__(n, m, order, weighted, joint_limits)
         self._cache: tuple[RobotState, np.ndarray] | None = None
         self._eye = np.eye(n)
         self._no_rows = np.zeros((0, n))
