@@ -89,6 +89,8 @@ class Formulation(ABC):
         self.order = order
         self.weighted = weighted
         self.joint_limits = joint_limits
+        self._no_rows = np.zeros((0, n))  # "no rows" stand-ins, shared by every tick
+        self._no_limits = np.zeros(0)
 
     @abstractmethod
     def dims(self, contact: bool) -> Dims:

@@ -35,8 +35,6 @@ class QPD(Formulation):
     ) -> None:
         super().__init__(n, m, order, weighted, joint_limits)
         self._no_names = [("", "")] * n
-        self._no_rows = np.zeros((0, n))
-        self._no_limits = np.zeros(0)
         self._force_row = np.zeros((1, n + 1))
         self._force_row[0, n] = 1.0
         self._force_row.flags.writeable = False

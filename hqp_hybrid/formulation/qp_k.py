@@ -35,8 +35,6 @@ class QPK(Formulation):
         super().__init__(n, m, order, weighted, joint_limits)
         self._cache: tuple[RobotState, np.ndarray] | None = None
         self._eye = np.eye(n)
-        self._no_rows = np.zeros((0, n))
-        self._no_limits = np.zeros(0)
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
