@@ -9,7 +9,3 @@ class HqpHybridError(Exception):
 
 class SolverNotFound(HqpHybridError):
     """A QP backend was asked for that is not installed (the message names what to install)."""
-
-
-class SolverFailure(HqpHybridError):
-    """A QP backend returned no usable solution (raised only outside the control loop)."""

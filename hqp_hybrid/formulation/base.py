@@ -47,26 +47,13 @@ class Bounds:
 
 @dataclass
 class Evaluation:
-    """Constraint values of a candidate solution, to name the binding rows."""
+    """Constraint values of a candidate solution (the fast path's joint-limit check)."""
 
     values: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
     lo_names: list[str]
     hi_names: list[str]
-
-    def active(self, tol: float = 1e-6) -> tuple[str, ...]:
-        """Names of the sides within ``tol·(1 + |bound|)`` of their bound (or beyond it)."""
-        out: list[str] = []
-        v = self.values
-        with np.errstate(invalid="ignore"):
-            lo_hit = v <= self.lo + tol * (1.0 + np.abs(self.lo))
-            hi_hit = v >= self.hi - tol * (1.0 + np.abs(self.hi))
-        for i in np.flatnonzero(lo_hit & np.isfinite(self.lo)):
-            out.append(self.lo_names[i])
-        for i in np.flatnonzero(hi_hit & np.isfinite(self.hi)):
-            out.append(self.hi_names[i])
-        return tuple(out)
 
     def violation(self) -> float:
         """Largest amount by which a side is exceeded (0 when feasible)."""
