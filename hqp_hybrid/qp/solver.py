@@ -117,6 +117,7 @@ class HierarchicalSolver:
         self.active_tol = float(active_tol)
         self.warm_start = bool(warm_start)
         self.equality_first = bool(equality_first)
+        self._last_active = False
         self.settings = CascadeSettings(
             regularization=float(regularization),
             refine_iter=int(refine_iter),
@@ -141,6 +142,7 @@ class HierarchicalSolver:
     def reset(self) -> None:
         """Forget the warm starts (e.g. after a contact-mode switch)."""
         self._warm = [None] * len(self._warm)
+        self._last_active = False
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
@@ -163,7 +165,9 @@ class HierarchicalSolver:
         limits[1, :p] = chk.u
         limits[1, p:] = chk.ub
         hard = HardRows(G0, limits, norms)
-        if self.equality_first:  # active-set start with an empty working set
+        # active-set start with an empty working set; skipped right after a tick whose optimum
+        # had active rows (limits that bind tend to keep binding: the step would be wasted)
+        if self.equality_first and not self._last_active:
             x = equality_solution(chk.E, chk.e, chk.A, chk.b, chk.weights, self.mode == "strict")
             if x is not None and satisfies(x, chk.C, chk.l, chk.u, chk.lb, chk.ub):
                 active = active_rows(x, hard, self._names(problem), self.active_tol)
@@ -228,6 +232,7 @@ class HierarchicalSolver:
             status = "failed"
         names = self._names(problem)
         active = active_rows(x, hard, names, self.active_tol)
+        self._last_active = bool(active)
         return self._result(x, status, chk, solved, active, iterations)
 
     def _accept(
