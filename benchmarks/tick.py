@@ -39,25 +39,36 @@ def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
     return q, v, wrench, target
 
 
-def time_controller(
-    ctrl: hh.HybridController, ticks: list, repeat: int
-) -> tuple[float, float, dict]:
-    for tick in ticks[:50]:
-        ctrl.step(*tick)
-    samples = []
-    statuses: dict[str, int] = {}
+def time_pass(ctrl: hh.HybridController, ticks: list, samples: list, statuses: dict) -> None:
+    """One timed pass of ``ctrl`` over ``ticks`` (ns per step appended to ``samples``)."""
     gc.disable()
     try:
-        for _ in range(repeat):
-            for tick in ticks:
-                t0 = time.perf_counter_ns()
-                cmd = ctrl.step(*tick)
-                samples.append(time.perf_counter_ns() - t0)
-                statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
+        for tick in ticks:
+            t0 = time.perf_counter_ns()
+            cmd = ctrl.step(*tick)
+            samples.append(time.perf_counter_ns() - t0)
+            statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
     finally:
         gc.enable()
-    us = np.array(samples) / 1e3
-    return float(np.median(us)), float(np.percentile(us, 99)), statuses
+
+
+def time_cases(cases: dict[str, tuple[hh.HybridController, list]], repeat: int) -> dict:
+    """Median and p99 µs per case, the cases interleaved pass by pass so that a burst of load
+    on this shared machine hits every case alike (the ratios stay meaningful)."""
+    samples: dict[str, list] = {name: [] for name in cases}
+    statuses: dict[str, dict] = {name: {} for name in cases}
+    for ctrl, ticks in cases.values():  # warm-up: first solves, caches
+        for tick in ticks[:50]:
+            ctrl.step(*tick)
+    for _ in range(repeat):
+        for name, (ctrl, ticks) in cases.items():
+            time_pass(ctrl, ticks, samples[name], statuses[name])
+    out = {}
+    for name in cases:
+        us = np.array(samples[name]) / 1e3
+        st = statuses[name]
+        out[name] = (float(np.median(us)), float(np.percentile(us, 99)), max(st, key=st.get))
+    return out
 
 
 def main() -> None:
@@ -80,18 +91,21 @@ def main() -> None:
     bind_ticks = [contact_tick(robot, rng, True) for _ in range(args.ticks)]
     tight = 0.3 * robot.effort_limit
 
-    rows = []
-    base: dict[str, float] = {}
+    cases: dict[str, tuple[hh.HybridController, list]] = {}
     for law in ("K", "D"):
-        cf = hh.HybridController(
-            robot, table, gains[law], law=law, task="pose", solver="closed-form"
+        cases[f"closed form {law}"] = (
+            hh.HybridController(
+                robot, table, gains[law], law=law, task="pose", solver="closed-form"
+            ),
+            free_ticks,
         )
-        med, p99, _ = time_controller(cf, free_ticks, args.repeat)
-        base[law] = med
-        rows.append((f"closed form {law}", "-", med, p99, 1.0, "closed_form"))
         for priorities in ("strict", "weighted"):
             for fast in (False, True):
                 for binding in (False, True):
+                    label = (
+                        f"QP-{law} {priorities}, fast path {'on' if fast else 'off'}, "
+                        f"{'limits bind' if binding else 'nothing binds'}"
+                    )
                     ctrl = hh.HybridController(
                         robot,
                         table,
@@ -104,14 +118,15 @@ def main() -> None:
                         torque_limits=tight if binding else None,
                         force_fallback=False,
                     )
-                    ticks = bind_ticks if binding else free_ticks
-                    med, p99, st = time_controller(ctrl, ticks, args.repeat)
-                    label = (
-                        f"QP-{law} {priorities}, fast path {'on' if fast else 'off'}, "
-                        f"{'limits bind' if binding else 'nothing binds'}"
-                    )
-                    main_status = max(st, key=st.get)
-                    rows.append((label, args.backend, med, p99, med / base[law], main_status))
+                    cases[label] = (ctrl, bind_ticks if binding else free_ticks)
+    timed = time_cases(cases, args.repeat)
+    rows = []
+    for label, (med, p99, status) in timed.items():
+        law = "K" if label.endswith(" K") or label.startswith("QP-K") else "D"
+        base = timed[f"closed form {law}"][0]
+        backend = "-" if label.startswith("closed form") else args.backend
+        rows.append((label, backend, med, p99, med / base, status))
+    base_d = timed["closed form D"][0]
 
     try:
         from placo_peer import time_ticks
@@ -123,7 +138,7 @@ def main() -> None:
                 "placo",
                 placo["median_us"],
                 placo["p99_us"],
-                placo["median_us"] / base["D"],
+                placo["median_us"] / base_d,
                 "-",
             )
         )
