@@ -287,7 +287,7 @@ class HybridController:
         if not lazy and tau_cf is None:
             return self._safe(v, "singular", state)
         if self.solver_name == "qp" and self.supervisor is not None:
-            cf_binds = bool((tau_cf < bounds.tau_lo).any() or (tau_cf > bounds.tau_hi).any())
+            cf_binds = bounds.outside(tau_cf)
             error = abs(f_n - float(target.force)) if in_contact else 0.0
             reason = self._supervise(cf_binds, error, in_contact, was_in_contact)
             if reason is not None:
@@ -295,11 +295,7 @@ class HybridController:
                 self._sup_binding = bool(cmd.active)
                 return cmd
         if self.solver_name == "closed-form":
-            lo_hit = tau_cf < bounds.tau_lo
-            hi_hit = tau_cf > bounds.tau_hi
-            if not (lo_hit.any() or hi_hit.any()):
-                return self._finish(tau_cf, ref, "closed_form", (), (), None, 0, ref.f_star)
-            return self._clipped(tau_cf, state, ref, bounds, "clipped", None)
+            return self._clipped(tau_cf, state, ref, bounds, "clipped", None, "closed_form")
         cmd = self._solve_qp(state, ref, bounds, tau_cf)
         self._sup_binding = bool(cmd.active)
         return cmd
@@ -313,11 +309,14 @@ class HybridController:
         bounds: Bounds,
         status: str,
         fault: str | None,
+        unclipped_status: str | None = None,
     ) -> Command:
-        """The closed form clipped to the limits, the clipped sides named and every level short."""
+        """The closed form clipped to the limits, the clipped sides named and every level short;
+        unchanged (status ``unclipped_status``, default ``status``) when it fits them."""
         lo_hit = tau_cf < bounds.tau_lo
         hi_hit = tau_cf > bounds.tau_hi
         if not (lo_hit.any() or hi_hit.any()):
+            status = status if unclipped_status is None else unclipped_status
             return self._finish(tau_cf, ref, status, (), (), fault, 0, ref.f_star)
         tau = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
         clipped = tuple(
@@ -440,25 +439,29 @@ class HybridController:
             return self._safe(state.v, "singular", state)
         result = self._solvers[contact].solve(problem)
         self.last_problem, self.last_solution = problem, result.x
-        if tau_cf is None and (not result.ok or result.active or result.status != "solved"):
-            tau_cf = self._closed_form(state, ref)  # needed below: fallback, degraded levels
+        active: tuple[str, ...] = ()
+        f_cmd, short = 0.0, False
+        if result.ok:
+            x = result.x
+            active = tuple(name for name in result.active if name)
+            f_cmd = form.contact_force(x, state, ref)
+            # the unilateral and max-force bounds are part of the design, not a shortfall
+            f_max = np.inf if self.max_force is None else self.max_force
+            short = contact and abs(f_cmd - min(max(ref.f_star, 0.0), f_max)) > self.force_tolerance
+        # the closed form is needed to fall back and to tell which levels are short
+        needed = (
+            not result.ok or active or result.status != "solved" or (short and self.force_fallback)
+        )
+        if tau_cf is None and needed:
+            tau_cf = self._closed_form(state, ref)
             if tau_cf is None:
                 return self._safe(state.v, "singular", state)
         if not result.ok:
             clipped = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
+            levels = self._present_levels(ref)
             return self._finish(
-                clipped,
-                ref,
-                "fallback",
-                (),
-                self._present_levels(ref),
-                "solver_failure",
-                result.iterations,
-                0.0,
+                clipped, ref, "fallback", (), levels, "solver_failure", result.iterations, 0.0
             )
-        x = result.x
-        tau = form.torque(x, state, ref)
-        active = tuple(name for name in result.active if name)
         if active or result.status != "solved":
             x_cf = form.point(tau_cf, state, ref)
             degraded, residuals = self._degraded(problem, result.level_residuals, x_cf)
@@ -466,31 +469,13 @@ class HybridController:
             degraded = ()
             names = (lv.name for lv in problem.levels)
             residuals = dict(zip(names, result.level_residuals, strict=True))
-        f_cmd = form.contact_force(x, state, ref)
-        # the unilateral and max-force bounds are part of the design, not a shortfall
-        f_reachable = min(
-            max(ref.f_star, 0.0), np.inf if self.max_force is None else self.max_force
-        )
-        if contact and abs(f_cmd - f_reachable) > self.force_tolerance:
-            if self.force_fallback:
-                tau_cf = self._closed_form(state, ref) if tau_cf is None else tau_cf
-                if tau_cf is None:
-                    return self._safe(state.v, "singular", state)
-                return self._finish(
-                    np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi),
-                    ref,
-                    "fallback",
-                    active,
-                    degraded,
-                    "force_level",
-                    result.iterations,
-                    f_cmd,
-                    residuals,
-                )
-            fault = "force_level"
-        else:
-            fault = None
-        tau = np.clip(tau, bounds.tau_lo, bounds.tau_hi)  # solver tolerance only (≤ 1e-9)
+        fault = "force_level" if short else None
+        if short and self.force_fallback:
+            tau = np.clip(tau_cf, bounds.tau_lo, bounds.tau_hi)
+            return self._finish(
+                tau, ref, "fallback", active, degraded, fault, result.iterations, f_cmd, residuals
+            )
+        tau = np.clip(form.torque(x, state, ref), bounds.tau_lo, bounds.tau_hi)  # tolerance only
         return self._finish(
             tau, ref, "qp", active, degraded, fault, result.iterations, f_cmd, residuals
         )
@@ -499,7 +484,7 @@ class HybridController:
         self, tau_cf: np.ndarray, state: RobotState, ref: Reference, bounds: Bounds
     ) -> bool:
         """Whether the closed form meets every inequality (then it is the QP's optimum)."""
-        if (tau_cf < bounds.tau_lo).any() or (tau_cf > bounds.tau_hi).any():
+        if bounds.outside(tau_cf):
             return False
         if ref.normal is not None and (
             ref.f_star < 0.0 or (self.max_force is not None and ref.f_star > self.max_force)

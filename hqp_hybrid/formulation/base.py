@@ -40,6 +40,10 @@ class Bounds:
     max_force: float | None = None
     tau_pairs: list[tuple[str, str]] | None = None
 
+    def outside(self, tau: np.ndarray) -> bool:
+        """Whether ``tau`` leaves [tau_lo, tau_hi] on some joint."""
+        return bool((tau < self.tau_lo).any() or (tau > self.tau_hi).any())
+
     def __post_init__(self) -> None:
         if self.tau_pairs is None:  # (lower, upper) names per joint, as the solver takes them
             self.tau_pairs = list(zip(self.tau_lo_names, self.tau_hi_names, strict=True))
