@@ -22,7 +22,8 @@ DEFAULT_WEIGHTS = {"force": 1e4, "motion": 1e2, "posture": 1.0}
 
 
 def _vector(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    """A float copy of ``value`` (a caller's buffer reused next tick cannot change it)."""
+    arr = np.array(value, dtype=float)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     return arr
@@ -220,8 +221,7 @@ class HybridController:
         self.last_problem: Problem | None = None
         self.last_solution: np.ndarray | None = None
         self._tau_prev: np.ndarray | None = None
-        self._last_M: np.ndarray | None = None
-        self._last_g: np.ndarray | None = None
+        self._last_state: RobotState | None = None  # for the safe command when q is unusable
 
     # ------------------------------------------------------------------ public API
     @property
@@ -268,7 +268,7 @@ class HybridController:
         rotation = tgt[1]
 
         state = self._states.compute(q, v)
-        self._last_M, self._last_g = state.M, state.g
+        self._last_state = state
         F_c = np.zeros(self.m)
         k = min(self.m, wrench.shape[0])
         F_c[:k] = wrench[:k]
@@ -543,10 +543,9 @@ class HybridController:
     def _safe(self, v: np.ndarray, fault: str, state: RobotState | None = None) -> Command:
         """Gravity compensation plus inertia-scaled joint damping, τ = g − d M q̇, clipped to the
         torque limits; without a usable q, the last good tick's g and M."""
+        state = self._last_state if state is None else state
         if state is not None:
-            g, M = state.g, state.M
-        elif self._last_g is not None:
-            g, M = self._last_g, self._last_M
+            g, M = self._states.gravity(state.q), state.M
         else:
             g, M = np.zeros(self.n), np.zeros((self.n, self.n))
         damping = -self.safe_damping * (M @ np.where(np.isfinite(v), v, 0.0))

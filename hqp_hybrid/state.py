@@ -20,7 +20,6 @@ class RobotState:
         q, v: Joint positions (rad) and velocities (rad/s).
         M, M_inv: Joint-space inertia M(q) and its inverse (``crba``, ``computeMinverse``).
         h: Bias torque h(q, q̇) = rnea(q, q̇, 0) (gravity, Coriolis, centrifugal), N·m.
-        g: Gravity torque g(q) (N·m), for the safe command.
         J: Tool Jacobian, ``LOCAL_WORLD_ALIGNED``, the first m rows of (linear; angular), m×n.
         dJv: J̇q̇, the tool's classical acceleration at q̈ = 0, shape (m,).
         position, rotation: Tool placement (m, 3×3).
@@ -32,7 +31,6 @@ class RobotState:
     M: np.ndarray
     M_inv: np.ndarray
     h: np.ndarray
-    g: np.ndarray
     J: np.ndarray
     dJv: np.ndarray
     position: np.ndarray
@@ -64,14 +62,12 @@ class StateComputer:
         M = pin.crba(model, data, q).copy()
         M_inv = pin.computeMinverse(model, data, q).copy()
         h = pin.nonLinearEffects(model, data, q, v).copy()
-        g = pin.computeGeneralizedGravity(model, data, q).copy()
         return RobotState(
             q=q,
             v=v,
             M=M,
             M_inv=M_inv,
             h=h,
-            g=g,
             J=J,
             dJv=dJv,
             position=placement.translation.copy(),
@@ -80,5 +76,5 @@ class StateComputer:
         )
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """g(q) alone (N·m), for the safe command."""
+        """g(q) alone (N·m), for the safe command (not part of the tick's pass)."""
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()

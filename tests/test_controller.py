@@ -346,3 +346,18 @@ def test_joint_limits_bind(panda, law):
     assert np.all(np.abs(v_next) <= panda.velocity_limit + 1e-9)
     q_h_free, _ = predicted(free.step(q, v, wrench, target).tau)
     assert q_h_free[3] > panda.position_upper[3]
+
+
+def test_safe_command_survives_a_reused_input_buffer(panda):
+    """A caller that reuses one q buffer and writes NaN into it still gets the last good tick's
+    gravity compensation, not NaN (the controller keeps its own copy)."""
+    surface, x = table_at_tool(panda)
+    ctrl = hh.HybridController(panda, surface, law="D")
+    q, v, wrench, target = pressing_tick(panda, x)
+    buffer = q.copy()
+    good = ctrl.step(buffer, v, wrench, target)
+    assert good.fault is None
+    buffer[:] = np.nan
+    cmd = ctrl.step(buffer, v, wrench, target)
+    assert cmd.fault == "nonfinite_q"
+    assert np.all(np.isfinite(cmd.tau))
