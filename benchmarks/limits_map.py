@@ -35,19 +35,22 @@ POINTS = {
 VARIANTS = ("qp", "qp+time scaling", "clipped")
 
 
-def run_cell(job: tuple[str, float, float, int, str]) -> dict:
-    """One run of the map (in a worker process)."""
+def cell_scenario(
+    robot_name: str, cap: float, freq: float, point: int, variant: str, rate: float | None = None
+):
+    """The :class:`~hqp_hybrid.sim.Scenario` of one run of the map; ``rate`` adds a torque-rate
+    limit (N·m/s) to the controller."""
     import hqp_hybrid as hh
-    from hqp_hybrid.sim import Circle, Scenario, run
+    from hqp_hybrid.sim import Circle, Scenario
 
-    robot_name, cap, freq, point, variant = job
     robot = hh.Robot.load(robot_name)
     start = POINTS[robot_name][point]
     config = hh.ControllerConfig(
         solver="closed-form" if variant == "clipped" else "qp",
         torque_limits=cap * robot.effort_limit,
+        limits=() if rate is None else (hh.TorqueRateLimit(rate),),
     )
-    scenario = Scenario(
+    return Scenario(
         robot=robot,
         surface=hh.Plane(point=start, normal=(0.0, 0.0, 1.0)),
         path=Circle(radius=0.05, frequency=freq),
@@ -57,10 +60,16 @@ def run_cell(job: tuple[str, float, float, int, str]) -> dict:
         controller=config,
         time_scaling=variant == "qp+time scaling",
     )
-    out = dict(robot=robot_name, cap=cap, freq=freq, point=point, variant=variant)
+
+
+def run_scenario(scenario, out: dict) -> dict:
+    """Run ``scenario`` and add its figures to ``out`` (a cell that cannot start is a result
+    too: ``out["error"]``)."""
+    from hqp_hybrid.sim import run
+
     try:
         log = run(scenario, progress=False)
-    except Exception as exc:  # a cell that cannot start (IK) is a result too
+    except Exception as exc:
         return {**out, "error": f"{type(exc).__name__}: {exc}"[:200]}
     m = log.metrics()
     slide = log.mask("slide")
@@ -79,6 +88,13 @@ def run_cell(job: tuple[str, float, float, int, str]) -> dict:
         "degraded_ticks": m.degraded_ticks,
         "slide_ticks": int(slide.sum()),
     }
+
+
+def run_cell(job: tuple[str, float, float, int, str]) -> dict:
+    """One run of the map (in a worker process)."""
+    robot_name, cap, freq, point, variant = job
+    out = dict(robot=robot_name, cap=cap, freq=freq, point=point, variant=variant)
+    return run_scenario(cell_scenario(robot_name, cap, freq, point, variant), out)
 
 
 def verdict(qp: dict, clipped: dict) -> str:

@@ -72,6 +72,15 @@ DEFAULT_GAINS: dict[str, Gains] = {
 }
 
 _ROTATION_TOL = 1e-6
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
+def _det3(R: np.ndarray) -> float:
+    """det R of a 3×3 matrix as the triple product r₀ · (r₁ × r₂) (plain floats: a target is
+    built every tick)."""
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 @dataclass(frozen=True)
@@ -107,11 +116,12 @@ class Target:
         if self.rotation is not None:
             R = _validate.vector(self.rotation, (3, 3), "target.rotation")
             if np.isfinite(R).all():
-                drift = float(np.abs(R.T @ R - np.eye(3)).max())
-                if drift > _ROTATION_TOL or abs(float(np.linalg.det(R)) - 1.0) > _ROTATION_TOL:
+                drift = float(np.abs(R.T @ R - _EYE3).max())
+                det = _det3(R)
+                if drift > _ROTATION_TOL or abs(det - 1.0) > _ROTATION_TOL:
                     raise InvalidArgument(
                         "target.rotation must be a rotation matrix (orthonormal, det +1), "
-                        f"got RᵀR − I up to {drift:.2e} and det {np.linalg.det(R):.6f}"
+                        f"got RᵀR − I up to {drift:.2e} and det {det:.6f}"
                     )
             set_("rotation", R)
         if isinstance(self.force, bool) or not isinstance(

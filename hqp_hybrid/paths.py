@@ -19,6 +19,7 @@ the tool leaving it. It reports the completion time and the smallest scale.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -189,16 +190,20 @@ def time_warp(t: float, duration: float, ramp: float) -> float:
 
 
 def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a onto unit vector b."""
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(a @ b)
+    """The smallest rotation taking unit vector a onto unit vector b (the cross product and the
+    dot product in plain floats: this runs several times per tick)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    axis = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+    s = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+    c = a0 * b0 + a1 * b1 + a2 * b2
     if s < 1e-12:
         if c > 0:
             return np.eye(3)
-        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a0) < 0.9 else np.array([0.0, 1.0, 0.0])
         perp = np.cross(a, helper)
         return pin.exp3(np.pi * perp / np.linalg.norm(perp))
-    return pin.exp3(axis / s * np.arctan2(s, c))
+    return pin.exp3(np.array(axis) * (math.atan2(s, c) / s))
 
 
 def tool_down_rotation(surface: Surface, point: np.ndarray, reference: np.ndarray) -> np.ndarray:

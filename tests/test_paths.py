@@ -82,3 +82,25 @@ def test_the_follower_follows_the_clock_or_the_scale():
         scaled.advance(0.0)
     with pytest.raises(ValueError, match="force"):
         PathFollower(traj, force=-1.0)
+
+
+def test_min_rotation_takes_a_onto_b_about_their_common_normal():
+    """The smallest rotation a → b, checked against its definition: R a = b, R proper, and
+    its axis-angle is (a × b / |a × b|, arccos a·b); parallel and antiparallel pairs too."""
+    from hqp_hybrid.paths import _min_rotation
+
+    rng = np.random.default_rng(3)
+    pairs = [rng.normal(size=(2, 3)) for _ in range(50)]
+    pairs += [np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])]
+    pairs += [np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]])]
+    for a, b in pairs:
+        a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+        R = _min_rotation(a, b)
+        np.testing.assert_allclose(R @ a, b, atol=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        angle = np.arccos(np.clip(a @ b, -1.0, 1.0))
+        assert np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)) == pytest.approx(angle, abs=1e-7)
+        axis = np.cross(a, b)
+        if np.linalg.norm(axis) > 1e-9:  # the rotation's axis is a × b
+            np.testing.assert_allclose(R @ axis, axis, atol=1e-12)
