@@ -107,7 +107,11 @@ def test_cascade_is_lexicographically_optimal(panda, law):
             best = lexicographic_reference(problem, k, fixed)
             ours = float(np.linalg.norm(level.A @ sol - level.b))
             tol = 1e-5 * (1 + np.linalg.norm(level.b) + best)  # the reference has slack
-            assert ours <= best + tol, (level.name, ours, best)
+            # a short level with a backoff (the motion scale of law D) may give up to its band
+            # w = min(backoff · σ*, unit − σ*) below its optimum σ* = unit − best, not more
+            unit = float(level.b[0]) if level.backoff else 0.0
+            band = min(level.backoff * (unit - best), best) if level.backoff else 0.0
+            assert best - tol <= ours <= best + band + tol, (level.name, ours, best, band)
             fixed.append(level.A @ sol)
         checked += 1
     assert checked >= 10

@@ -100,7 +100,9 @@ def test_min_rotation_takes_a_onto_b_about_their_common_normal():
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
         angle = np.arccos(np.clip(a @ b, -1.0, 1.0))
-        assert np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)) == pytest.approx(angle, abs=1e-7)
+        assert np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)) == pytest.approx(
+            angle, abs=1e-7
+        )
         axis = np.cross(a, b)
         if np.linalg.norm(axis) > 1e-9:  # the rotation's axis is a × b
             np.testing.assert_allclose(R @ axis, axis, atol=1e-12)

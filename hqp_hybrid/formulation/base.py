@@ -31,6 +31,14 @@ class Dims:
     n_ineq: int
 
 
+#: The motion scale's band (:attr:`hqp_hybrid.qp.problem.Level.backoff`): when the limits
+#: cannot carry the whole motion (s* < 1), the posture level may slow the motion by up to
+#: min(0.2 s*, 1 − s*) below the largest feasible s*. Without it, s* alone decides the torque
+#: at a vertex of the torque limits, which jumps from one tick to the next (full-range torque
+#: swings of the Panda's shoulder, measured in the binding-limit map's over-demand cells).
+SCALE_BACKOFF = 0.2
+
+
 def column_norm(column: np.ndarray) -> float:
     """The norm of the motion reference's column, the unit of the motion scale's variable
     (1 when the reference is negligible)."""
@@ -114,6 +122,9 @@ class Formulation(ABC):
         qdd_limits: Some limit bounds q̈ (joint limits): add its rows.
     """
 
+    #: The scale level's :attr:`~hqp_hybrid.qp.problem.Level.backoff` (strict priorities).
+    scale_backoff: float = 0.0
+
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         self.n = n
         self.m = m
@@ -148,7 +159,7 @@ class Formulation(ABC):
     def ordered(self, levels: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[Level]:
         """The levels present this tick, in priority order (empty ones dropped)."""
         return [
-            Level(name, a, b, self.weights[name])
+            Level(name, a, b, self.weights[name], self.scale_backoff if name == "scale" else 0.0)
             for name in self.order
             if name in levels
             for a, b in (levels[name],)

@@ -6,7 +6,9 @@ In free mode x = (q̈, s) (no contact force). Levels:
 
 - force   f = f*                                       (1 row, contact only)
 - motion  Tᵀ (J q̈ + J̇q̇ − s a_p) = 0                   (m − 1 rows; m in free mode)
-- scale   s = 1                                        (1 row: the motion scale s ∈ [0, 1])
+- scale   s = 1                                        (1 row: the motion scale s ∈ [0, 1];
+                                                      short, it leaves the levels below a band
+                                                      under its optimum: SCALE_BACKOFF)
 - posture L_Mᵀ (q̈ − q̈₀) = 0, M = L_M L_Mᵀ             (n rows: the M-metric, strict)
           L_Mᵀ N̄ (q̈ − q̈₀) = 0, N̄ = I − J̄ J          (weighted: projected, so still exact)
 
@@ -20,7 +22,13 @@ from __future__ import annotations
 import numpy as np
 
 from hqp_hybrid.bounds import Bounds
-from hqp_hybrid.formulation.base import Dims, Formulation, TickProblem, column_norm
+from hqp_hybrid.formulation.base import (
+    SCALE_BACKOFF,
+    Dims,
+    Formulation,
+    TickProblem,
+    column_norm,
+)
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities
 from hqp_hybrid.qp import Problem
@@ -70,6 +78,8 @@ class DTick(TickProblem):
 
 class QPD(Formulation):
     """QP-D (variables q̈ and, in contact, the normal force f)."""
+
+    scale_backoff = SCALE_BACKOFF
 
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
@@ -169,10 +179,10 @@ class QPD(Formulation):
             else self._no_names
         )
         return (
-            [*names, ("f_n>=0", "f_max"), ("s>=0", "")]
+            [*names, ("f_n>=0", "f_max"), ("s_min", "")]
             if contact
             else [
                 *names,
-                ("s>=0", ""),
+                ("s_min", ""),
             ]
         )

@@ -53,7 +53,11 @@ class KTick(TickProblem):
 
 
 class QPK(Formulation):
-    """QP-K (variable τ)."""
+    """QP-K (variable τ).
+
+    Its scale level has no backoff band: the posture level N_K acts on τ in the null space of
+    the tool wrench, so it cannot see the direction (τ, s) + δ (Jᵀ T c, 1) along which the
+    band would slow the motion, and the band would change nothing."""
 
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
@@ -63,7 +67,7 @@ class QPK(Formulation):
         self._scale_row[0, n] = 1.0
         self._scale_row.flags.writeable = False
         self._s_lo = np.zeros(1)
-        self._s_names = [("s>=0", "")]
+        self._s_names = [("s_min", "")]
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}

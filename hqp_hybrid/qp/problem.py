@@ -41,12 +41,21 @@ class Level:
         A: Task matrix, shape (r, N). ``r = 0`` skips the level.
         b: Task target, shape (r,).
         weight: Weight w ≥ 0 of the level in weighted mode (ignored in strict mode).
+        backoff: Strict mode, for a one-row level on one variable (A = a e_jᵀ with a > 0, a
+            finite lower bound lb_j, the target t = b/a): when the level is short
+            (x_j* < t), the levels below keep x_j in [x_j* − w, x_j*] instead of at x_j*,
+            w = min(backoff · (x_j* − lb_j), t − x_j*). Maximising one variable is a linear
+            program, whose optimum jumps between vertices of the feasible polytope as the
+            data move; the band leaves the levels below a neighbourhood of the optimum to
+            choose from, so the solution moves continuously with the data. w is 0 when the
+            level is met, so nothing changes then. 0 (the default): hold x_j*.
     """
 
     name: str
     A: FloatArray
     b: FloatArray
     weight: float = 1.0
+    backoff: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,7 +21,13 @@ from hqp_hybrid import _validate
 from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.qp.active_set import WorkingSet, certified_solution, working_set
 from hqp_hybrid.qp.backends import QPBackend, make_backend
-from hqp_hybrid.qp.cascade import ensure_feasible, initial_reduction, solve_level
+from hqp_hybrid.qp.cascade import (
+    band_width,
+    coordinate,
+    ensure_feasible,
+    initial_reduction,
+    solve_level,
+)
 from hqp_hybrid.qp.guards import (
     Checked,
     HardRows,
@@ -110,6 +116,8 @@ class HierarchicalSolver:
         self._default_bounds = tuple(f"x[{i}]" for i in range(self.n_var))
         self._warm: list[FloatArray | None] = [None] * n_slots
         self._working_set: WorkingSet | None = None  # the last optimum's active rows
+        # with a backoff band open: the active rows at the banded level's own optimum
+        self._band_set: WorkingSet | None = None
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
 
@@ -134,6 +142,7 @@ class HierarchicalSolver:
         hard = HardRows(G0, limits, norms)
         ws = self._working_set
         strict = self.priorities == "strict"
+        band = _band(problem, checked, hard) if strict else None
         if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
             # about what a hit saves); when they mostly miss (states that jump from tick to
@@ -143,10 +152,13 @@ class HierarchicalSolver:
                 self._hit_rate >= 0.5 or self._since_probe >= _PROBE
             ):
                 self._since_probe = 0
-                found = certified_solution(checked, hard, ws, self.settings.certify_tol)
+                found = self._certified(checked, problem, hard, ws, band)
                 self._hit_rate += _RATE_GAIN * (float(found is not None) - self._hit_rate)
                 if found is not None:
-                    return self._finish(found[0], "solved", checked, problem, hard, n_levels, 0)
+                    x, x_band = found
+                    return self._finish(
+                        x, "solved", checked, problem, hard, n_levels, 0, x_band=x_band
+                    )
         # active-set start with an empty working set; skipped right after a tick whose optimum
         # had active rows (limits that bind tend to keep binding: the step would be wasted)
         if self.settings.equality_first and not self._last_active:
@@ -171,6 +183,8 @@ class HierarchicalSolver:
             return self._result(None, "infeasible", checked, 0, (), 0)
         status, solved, iterations = "solved", 0, 0
         history: list[tuple[int, FloatArray]] = []  # (levels solved, x) after each QP
+        x_band: FloatArray | None = None  # the optimum of a level whose band opened
+        band_lower = float(hard.lo0[band[1]]) if band is not None else 0.0
         if self.priorities == "strict":
             last = max((k for k, r in enumerate(self.level_rows) if r > 0), default=-1)
             for k in range(n_levels):
@@ -183,6 +197,7 @@ class HierarchicalSolver:
                     self._cascade,
                     reduce_after=k < last,
                     warm_x=self._warm[k] if self.settings.warm_start else None,
+                    backoff=problem.levels[k].backoff,
                 )
                 iterations += out.iterations
                 if out.status not in ("solved", "skipped"):
@@ -192,6 +207,8 @@ class HierarchicalSolver:
                 if out.status == "solved":
                     self._warm[k] = reduction.x
                     history.append((solved, reduction.x))
+                    if band is not None and k == band[0] and hard.lo0[band[1]] > band_lower:
+                        x_band = reduction.x  # the band opened
         else:
             out = solve_weighted(
                 reduction,
@@ -224,7 +241,45 @@ class HierarchicalSolver:
         if x is not reduction.x:  # a later level's x failed the output check: walk back
             solved = next(n for n, xk in history if xk is x)
             status = "failed"
-        return self._finish(x, status, checked, problem, hard, solved, iterations)
+        return self._finish(x, status, checked, problem, hard, solved, iterations, x_band=x_band)
+
+    def _certified(
+        self,
+        checked: Checked,
+        problem: Problem,
+        hard: HardRows,
+        ws: WorkingSet,
+        band: tuple[int, int, float] | None,
+    ) -> tuple[FloatArray, FloatArray | None] | None:
+        """The optimum from the last optimum's working set, certified (see
+        :mod:`hqp_hybrid.qp.active_set`), and the banded level's optimum if its band opened.
+
+        A level with a backoff that is short at the certified optimum x* opens its band: the
+        hierarchy is then the same one without that level and with the band's lower end as
+        its variable's bound (the levels above keep their optima: x* lies in the band), which
+        is certified again from the working set of the last banded optimum."""
+        tol = self.settings.certify_tol
+        first = certified_solution(checked, hard, ws if band is None else self._band_set or ws, tol)
+        if first is None or band is None:
+            return None if first is None else (first[0], None)
+        k, row, target = band
+        x_star = first[0]
+        lower = float(hard.lo0[row])
+        j = row - (hard.G0.shape[0] - x_star.shape[0])
+        w = band_width(float(x_star[j]), target, lower, problem.levels[k].backoff)
+        if w == 0.0:
+            return x_star, None
+        hard.lo0[row] = float(x_star[j]) - w
+        rest = checked._replace(
+            A=checked.A[:k] + checked.A[k + 1 :],
+            b=checked.b[:k] + checked.b[k + 1 :],
+            weights=checked.weights[:k] + checked.weights[k + 1 :],
+        )
+        second = certified_solution(rest, hard, ws, tol)
+        if second is None:
+            hard.lo0[row] = lower  # the cascade opens the band itself
+            return None
+        return second[0], x_star
 
     def _finish(
         self,
@@ -235,15 +290,21 @@ class HierarchicalSolver:
         hard: HardRows,
         solved: int,
         iterations: int,
+        x_band: FloatArray | None = None,
     ) -> QPResult:
-        """The result of a cascade (or certified) solution x; remembers its working set."""
+        """The result of a cascade (or certified) solution x; remembers its working set (and,
+        with ``x_band``, the optimum of a level whose band opened, that optimum's)."""
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
-            self._working_set = None
+            self._working_set = self._band_set = None
         else:
             at_lo, at_hi = at_limits(x, hard, self.settings.active_tol)
             active = row_names(at_lo, at_hi, self._names(problem))
             self._working_set = working_set(at_lo, at_hi) if active else None
+            self._band_set = self._working_set
+            if x_band is not None:
+                band_lo, band_hi = at_limits(x_band, hard, self.settings.active_tol)
+                self._band_set = working_set(band_lo, band_hi)
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations)
 
@@ -285,3 +346,24 @@ class HierarchicalSolver:
             iterations=iterations,
             backend=self.backend,
         )
+
+
+def _band(problem: Problem, checked: Checked, hard: HardRows) -> tuple[int, int, float] | None:
+    """(k, row, target) of the first level with a backoff: its index, its variable's bound row
+    in ``hard`` and its target t = b/a; None without one.
+
+    Raises:
+        ValueError: the level is not one row on one variable, or that variable has no finite
+            lower bound.
+    """
+    for k, level in enumerate(problem.levels):
+        if level.backoff > 0.0 and checked.A[k].shape[0]:
+            j, a = coordinate(checked.A[k])
+            row = hard.G0.shape[0] - checked.A[k].shape[1] + j
+            if not math.isfinite(float(hard.lo0[row])):
+                raise ValueError(
+                    f"levels[{k}] ({level.name!r}) has a backoff: its variable x[{j}] needs a "
+                    "finite lower bound"
+                )
+            return k, row, float(checked.b[k][0]) / a
+    return None

@@ -1,0 +1,190 @@
+"""A level's backoff band (the motion scale's): its optimum against an independent LP and QP,
+its effect on continuity, the working-set shortcut agreeing with the cascade, bad use."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+from scipy.optimize import linprog
+
+from hqp_hybrid.qp import HierarchicalSolver, Level, Problem
+
+BACKOFF = 0.2
+
+
+def banded_reference(A1, b1, A3, b3, C, l, u, lb, ub, backoff):  # noqa: E741
+    """The band's semantics computed from scratch: s* = max x_s by an LP (HiGHS) over the hard
+    set and the exact first level, w = min(backoff · (s* − lb_s), 1 − s*), then the last level
+    as one QP (quadprog) with x_s ≥ s* − w. Returns (x, s*), or None without a short level."""
+    n = A1.shape[1]
+    cost = np.zeros(n)
+    cost[-1] = -1.0
+    lp = linprog(
+        cost,
+        A_ub=np.vstack([C, -C]),
+        b_ub=np.concatenate([u, -l]),
+        A_eq=A1,
+        b_eq=b1,
+        bounds=list(zip(lb, ub, strict=True)),
+        method="highs",
+    )
+    if lp.status != 0:
+        return None
+    s_star = float(lp.x[-1])
+    if s_star > 1.0 - 1e-6:
+        return None
+    w = min(backoff * (s_star - lb[-1]), 1.0 - s_star)
+    lo = lb.copy()
+    lo[-1] = s_star - w
+    x = qpsolvers.solve_qp(
+        A3.T @ A3,
+        -A3.T @ b3,
+        G=np.vstack([C, -C]),
+        h=np.concatenate([u, -l]),
+        A=A1,
+        b=b1,
+        lb=lo,
+        ub=ub,
+        solver="quadprog",
+    )
+    return x, s_star
+
+
+def random_case(rng: np.random.Generator, n: int = 5, p: int = 8):
+    """A motion-like first level that holds exactly (b1 = A1 x_f for a feasible x_f), the scale
+    x_s = 1, a full-rank last level, and hard rows that keep x_s below 1."""
+    A1 = rng.normal(size=(2, n))
+    C = rng.normal(size=(p, n))
+    x_f = rng.normal(scale=0.3, size=n)
+    x_f[-1] = 0.3
+    v = C @ x_f
+    lo, hi = v - rng.uniform(0.05, 0.5, p), v + rng.uniform(0.05, 0.5, p)
+    lb, ub = np.full(n, -10.0), np.full(n, 10.0)
+    lb[-1], ub[-1] = 0.0, 1.0
+    A3 = rng.normal(size=(n, n)) + 3.0 * np.eye(n)
+    b3 = rng.normal(size=n)
+    return A1, A1 @ x_f, A3, b3, C, lo, hi, lb, ub
+
+
+def problem(A1, b1, A3, b3, C, l, u, lb, ub, backoff):  # noqa: E741
+    n = A1.shape[1]
+    scale = np.zeros((1, n))
+    scale[0, -1] = 1.0
+    levels = [
+        Level("motion", A1, b1),
+        Level("scale", scale, np.array([1.0]), backoff=backoff),
+        Level("posture", A3, b3),
+    ]
+    return Problem(levels=levels, C=C, l=l, u=u, lb=lb, ub=ub)
+
+
+def test_band_optimum_matches_an_independent_lp_and_qp():
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(80):
+        case = random_case(rng)
+        ref = banded_reference(*case, BACKOFF)
+        if ref is None:
+            continue
+        x_ref, s_star = ref
+        solver = HierarchicalSolver(5, [2, 1, 5], n_ineq=8)
+        res = solver.solve(problem(*case, BACKOFF))
+        assert res.ok, res.status
+        scale = 1.0 + np.abs(x_ref).max()
+        assert np.abs(res.x - x_ref).max() <= 1e-6 * scale
+        # the band was used: the scale moved off its maximum, by at most the band's width
+        w = min(BACKOFF * s_star, 1.0 - s_star)
+        assert s_star - w - 1e-7 <= res.x[-1] <= s_star + 1e-7
+        checked += 1
+    assert checked >= 20, f"only {checked} random cases had a short scale level"
+
+
+def test_without_backoff_the_scale_is_held_at_its_maximum():
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        case = random_case(rng)
+        ref = banded_reference(*case, BACKOFF)
+        if ref is None:
+            continue
+        res = HierarchicalSolver(5, [2, 1, 5], n_ineq=8).solve(problem(*case, 0.0))
+        assert res.x[-1] == pytest.approx(ref[1], abs=1e-7)
+
+
+def sweep(backoff: float) -> np.ndarray:
+    """x(t) over t ∈ [0.9, 1.1] of: motion q1 + q2 = 2 s, scale s = 1, posture min q1² + q2²,
+    with |q1|, |q2| ≤ 1 and q1 + t q2 ≤ 1. Maximising s alone puts x at the vertex (1 − t, 1)
+    for t < 1 and (1, 0) for t > 1: a jump at t = 1."""
+    A1 = np.array([[1.0, 1.0, -2.0]])
+    A3 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    scale = np.array([[0.0, 0.0, 1.0]])
+    lb, ub = np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 1.0])
+    solver = HierarchicalSolver(3, [1, 1, 2], n_ineq=1)
+    xs = []
+    for t in np.linspace(0.9, 1.1, 201):
+        prob = Problem(
+            levels=[
+                Level("motion", A1, np.zeros(1)),
+                Level("scale", scale, np.ones(1), backoff=backoff),
+                Level("posture", A3, np.zeros(2)),
+            ],
+            C=np.array([[1.0, t, 0.0]]),
+            l=np.array([-np.inf]),
+            u=np.array([1.0]),
+            lb=lb,
+            ub=ub,
+        )
+        res = solver.solve(prob)
+        assert res.ok
+        xs.append(res.x)
+    return np.array(xs)
+
+
+def test_band_makes_the_solution_continuous_where_the_scales_vertex_jumps():
+    plain, banded = sweep(0.0), sweep(BACKOFF)
+    step_plain = np.abs(np.diff(plain, axis=0)).max()
+    step_banded = np.abs(np.diff(banded, axis=0)).max()
+    assert step_plain > 0.4  # the vertex jump of the plain cascade (an edge case to fail on)
+    assert step_banded < 0.01  # Δt = 0.001: Lipschitz, no jump
+    # the band only slows: s stays within w of the LP's maximum (2 − t)/2 for t ≤ 1, 1/2 after
+    t = np.linspace(0.9, 1.1, 201)
+    s_star = np.where(t <= 1.0, (2.0 - t) / 2.0, 0.5)
+    w = np.minimum(BACKOFF * s_star, 1.0 - s_star)
+    assert np.all(banded[:, 2] >= s_star - w - 1e-7)
+    assert np.all(banded[:, 2] <= s_star + 1e-7)
+
+
+def test_a_met_level_keeps_its_value_exactly():
+    """s* = 1 reachable: no band, the same point as without a backoff."""
+    A1 = np.array([[1.0, 1.0, -2.0]])
+    scale = np.array([[0.0, 0.0, 1.0]])
+    A3 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    out = []
+    for backoff in (0.0, BACKOFF):
+        prob = Problem(
+            levels=[
+                Level("motion", A1, np.zeros(1)),
+                Level("scale", scale, np.ones(1), backoff=backoff),
+                Level("posture", A3, np.zeros(2)),
+            ],
+            lb=np.array([-5.0, -5.0, 0.0]),
+            ub=np.array([5.0, 5.0, 1.0]),
+        )
+        out.append(HierarchicalSolver(3, [1, 1, 2]).solve(prob).x)
+    np.testing.assert_allclose(out[1], out[0], atol=1e-12)
+    assert out[1][2] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_backoff_on_a_level_that_is_not_one_variable_is_refused():
+    A1 = np.array([[1.0, 1.0, -2.0]])
+    prob = Problem(
+        levels=[
+            Level("motion", A1, np.zeros(1)),
+            Level("scale", np.array([[0.0, 1.0, 1.0]]), np.ones(1), backoff=BACKOFF),
+            Level("posture", np.eye(3), np.zeros(3)),
+        ],
+        lb=np.array([-1.0, -1.0, 0.0]),
+        ub=np.array([1.0, 1.0, 1.0]),
+    )
+    with pytest.raises(ValueError, match="backoff"):
+        HierarchicalSolver(3, [1, 1, 3]).solve(prob)
