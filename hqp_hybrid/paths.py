@@ -305,8 +305,14 @@ class PathFollower:
 
     ``progress`` σ is the trajectory's own time (s). Without time scaling it advances with the
     clock; with it, by ``scale · dt`` per tick, ``scale`` the controller's ``cmd.scale`` of the
-    previous tick, and the velocity and acceleration feed-forward follow the slower timing
-    (σ̇ = s: ẋ = s x'(σ), ẍ ≈ s² x''(σ)).
+    previous tick r. The controller's QP slows the motion reference by its scale s itself
+    (a_d + s (a_p − a_d): the desired velocity and acceleration are multiplied by s), so the
+    target carries the velocity at the nominal rate, x'(σ), and the acceleration once scaled,
+    r x''(σ): the commanded motion is then ẋ → s x'(σ) = σ̇ x'(σ) and ẍ → s r x''(σ) ≈ σ̇² x''
+    (the σ̈ x' term is left to the feedback). Slowed twice (velocity r x' and acceleration
+    r² x'' in the target as well), the tool lagged the slowed target by about
+    K_d r (1 − s) |x'| / (s K_p): 10 mm at s = 0.3 on the Panda's 1.5 Hz circle. A controller
+    that does not scale (the closed form, ``cmd.scale`` = 1) sees the nominal timing.
 
     Args:
         trajectory: The path on the surface.
@@ -348,13 +354,12 @@ class PathFollower:
     def target(self) -> Target:
         """The target of this tick."""
         sample = self.trajectory.sample(self.progress)
-        r = self._rate
         return Target(
             position=sample.position,
-            velocity=r * sample.velocity,
-            acceleration=r * r * sample.acceleration,
+            velocity=sample.velocity,  # the controller's scale s slows it (see above)
+            acceleration=self._rate * sample.acceleration,
             rotation=sample.rotation if self.pose else None,
-            angular_velocity=r * sample.angular_velocity if self.pose else None,
+            angular_velocity=sample.angular_velocity if self.pose else None,
             force=self.force,
         )
 

@@ -72,8 +72,10 @@ def test_the_follower_follows_the_clock_or_the_scale():
     target = scaled.target()
     sample = traj.sample(0.25)
     assert np.allclose(target.position, sample.position)
-    assert np.allclose(target.velocity, 0.5 * sample.velocity)  # σ̇ = s
-    assert np.allclose(target.acceleration, 0.25 * sample.acceleration)
+    # the controller multiplies the desired velocity and acceleration by its scale s itself:
+    # the target gives x'(σ) and r x''(σ), so that the motion asked is s x' and s r x'' ≈ s² x''
+    assert np.allclose(target.velocity, sample.velocity)
+    assert np.allclose(target.acceleration, 0.5 * sample.acceleration)
     assert target.force == 10.0
     for bad in (-1.0, np.nan, 1.5):
         with pytest.raises(ValueError, match="scale"):
