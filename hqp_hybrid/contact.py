@@ -35,6 +35,11 @@ class ContactMonitor:
             self.in_contact = True
         return self.in_contact
 
+    def hold(self) -> None:
+        """Stay in contact mode this tick although f_n fell below the release level (the
+        controller's call when free mode could not hold the tool off the surface)."""
+        self.in_contact = True
+
     def reset(self) -> None:
         """Back to free mode."""
         self.in_contact = False

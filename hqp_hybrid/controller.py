@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from hqp_hybrid import _validate
-from hqp_hybrid.bounds import BoundsBuilder
+from hqp_hybrid.bounds import Bounds, BoundsBuilder
 from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.contact import ContactMonitor
 from hqp_hybrid.contact_loss import ContactLossPolicy
@@ -447,6 +447,18 @@ class HybridController:
             )
         in_contact = self.contact.update(f_n)
         self._flags = ()
+        push = self._margin.push(state.q, self._torque_limit.limits)
+        bounds = self._bounds(state, self._tau_prev)
+        held = (
+            was_in_contact
+            and not in_contact
+            and self._continuous
+            and self._qp_path is not None
+            and not self._qp_path.holds_off(self._free_tick(state, target, F_c, f_n, push, bounds))
+        )
+        if held:  # free mode would drop the tool back onto the surface: stay in contact
+            self.contact.hold()
+            in_contact = True
         if self._normals is not None:
             self._normals.update(F_c[:3], state.twist[:3], normal, in_contact)
         if self._resume and self._loss is not None:  # resume from the measured force
@@ -468,9 +480,10 @@ class HybridController:
             )
             target, self._flags = adjusted.target, adjusted.flags
             F_c[:] = adjusted.wrench[: self.m]
+        if held:
+            self._flags = (*self._flags, "release_held")
         self._f_d = target.force
         integral = self._integral.value if in_contact else 0.0
-        push = self._margin.push(state.q, self._torque_limit.limits)
         ref = self._refs.build(
             state,
             target,
@@ -481,7 +494,7 @@ class HybridController:
             posture_push=push,
             integral=integral,
         )
-        tick = Tick(state, ref, self._bounds(state, self._tau_prev), self._law, self.formulation)
+        tick = Tick(state, ref, bounds, self._law, self.formulation)
         if self._supervisor is not None:
             error = abs(f_n - target.force) if in_contact else 0.0
             binds = tick.bounds.outside(tick.closed_form)
@@ -496,6 +509,21 @@ class HybridController:
         if self._supervisor is not None:
             self._supervisor.was_binding = bool(cmd.active)
         return cmd
+
+    def _free_tick(
+        self,
+        state: RobotState,
+        target: Target,
+        F_c: np.ndarray,
+        f_n: float,
+        push: np.ndarray | None,
+        bounds: Bounds,
+    ) -> Tick:
+        """This tick in free mode with the caller's target (for the release check)."""
+        ref = self._refs.build(
+            state, target, None, F_c, f_n, target.rotation, posture_push=push, integral=0.0
+        )
+        return Tick(state, ref, bounds, self._law, self.formulation)
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""

@@ -7,6 +7,7 @@ import numpy as np
 
 from hqp_hybrid.fallback import clipped_command
 from hqp_hybrid.formulation import Formulation, TickProblem
+from hqp_hybrid.formulation.base import motion_met
 from hqp_hybrid.options import QPOptions, SafetyOptions
 from hqp_hybrid.output import Command
 from hqp_hybrid.qp import HierarchicalSolver
@@ -82,6 +83,22 @@ class QPPath:
             residuals=residuals,
             scale=min(1.0, max(0.0, problem.scale_of(x))),
         )
+
+    def holds_off(self, tick: Tick) -> bool:
+        """Whether free mode can carry the tool where it is: on ``tick`` (a free-mode tick),
+        the closed form fits the limits, or the QP meets the motion level at some motion
+        scale s ∈ [0, 1] (:func:`~hqp_hybrid.formulation.base.motion_met`; at s = 0 the
+        damping alone, the tool brought to rest). False when not even that is possible: the
+        arm cannot hold its own weight off the surface within the torque limits. A failed
+        solve answers True (no claim either way)."""
+        if not tick.bounds.outside(tick.closed_form):
+            return True
+        problem = tick.problem
+        result = self.solvers[False].solve(problem.qp)
+        if not result.ok:
+            return True
+        residuals = dict(zip(problem.level_names(), result.level_residuals, strict=True))
+        return motion_met(problem, residuals)
 
     def _closed_form_fits(self, tick: Tick) -> bool:
         """Whether the closed form meets every inequality (then it is the QP's optimum)."""

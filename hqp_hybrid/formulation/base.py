@@ -103,6 +103,22 @@ class TickProblem(ABC):
         return tuple(short)
 
 
+def motion_met(problem: TickProblem, residuals: dict[str, float]) -> bool:
+    """Whether the solution met the motion level exactly: residual ≤ 1e-6 (1 + ‖b‖), in the
+    level's units (law D: m/s², rad/s²; law K: N, N·m); True when the tick has none.
+
+    The level has the motion scale s ∈ [0, 1] among its variables, so it is met whenever the
+    limits can carry the reference at some s, down to s = 0: the damping alone, the tool
+    brought to rest. Not met means that not even that is possible: in free mode, an arm that
+    cannot hold the tool where it is (its weight beyond the torque limits).
+    """
+    for level in problem.qp.levels:
+        if level.name == "motion":
+            tol = 1e-6 * (1.0 + float(np.linalg.norm(level.b)))
+            return residuals[level.name] <= tol
+    return True
+
+
 class Formulation(ABC):
     """One law's QP: its variables, levels and hard rows (see :class:`TickProblem`).
 
