@@ -43,7 +43,9 @@ class Command:
             with ``fault`` ``"nonfinite_wrench"`` or ``"stale_wrench"``), ``"integral_frozen"``
             (the force integral did not grow: a limit bound or the wrench was not trusted);
             the contact-loss policy's ``"contact_lost"``, ``"surface_missing"``,
-            ``"unknown_face"`` (see :class:`~hqp_hybrid.ContactLossOptions`).
+            ``"unknown_face"`` (see :class:`~hqp_hybrid.ContactLossOptions`); the QP's
+            ``"release_held"`` (f_n fell below the release level, but free mode could not hold
+            the tool off the surface within the limits: contact mode kept).
     """
 
     tau: np.ndarray

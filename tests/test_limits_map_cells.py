@@ -1,0 +1,62 @@
+"""Cells of the binding-limit map (``benchmarks/limits_map.py``) where a capped arm cannot hold
+its own weight off the table: the QP against the clipped law, asserted on the map's own verdict
+and metrics (docs/findings.md#a-capped-arm-resting-on-the-surface).
+
+Before free mode's release check, the QP switched mode 19 times in the xArm7 cell (clipped: 10)
+and 15 times in the Panda cell (clipped: 2): the tool resting on the table after a lift-off or a
+fall crossed the release level on every bounce.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+MAP = Path(__file__).resolve().parents[1] / "benchmarks" / "limits_map.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("benchmark_limits_map", MAP)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+lm = _module()
+
+
+@cache
+def cell(robot: str, cap: float, freq: float, point: int) -> tuple[dict, dict]:
+    """(QP, clipped) rows of one cell."""
+    return tuple(lm.run_cell((robot, cap, freq, point, v)) for v in ("qp", "clipped"))
+
+
+def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
+    """xArm7, 0.30×, 1 Hz, near point: measured QP 0.063 N / 34.3 N / 3.09 mm / 3 switches,
+    clipped 8.541 N / 167.4 N / 129.92 mm / 10 switches."""
+    qp, clipped = cell("xarm7", 0.30, 1.0, 0)
+    assert qp["completed"] and clipped["completed"]
+    assert qp["mode_switches"] <= 4, qp["mode_switches"]
+    assert qp["force_rms"] <= 0.5, qp["force_rms"]
+    assert qp["max_fn"] <= 45.0, qp["max_fn"]
+    assert lm.verdict(qp, clipped) == "win"
+
+
+def test_panda_far_020_half_hz_no_chatter_after_lift_off() -> None:
+    """Panda, 0.20×, 0.5 Hz, far point: measured QP 0.018 N / 33.5 N / 0.00 mm / 3 switches,
+    clipped 2.122 N / 55.4 N / 0.65 mm / 2 switches. The third switch is the tool falling back
+    once onto the table after the lift-off (the null-space posture motion carries the arm to a
+    configuration it cannot hold): the verdict is still a loss, by that one switch."""
+    qp, clipped = cell("panda", 0.20, 0.5, 1)
+    assert qp["completed"] and clipped["completed"]
+    assert qp["mode_switches"] <= 4, qp["mode_switches"]
+    assert qp["force_rms"] <= 0.05, qp["force_rms"]
+    assert qp["tangential_rms_mm"] <= 0.05, qp["tangential_rms_mm"]
+    assert qp["max_fn"] <= 1.1 * clipped["max_fn"] + 0.5, (qp["max_fn"], clipped["max_fn"])
