@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -441,60 +442,36 @@ class HybridController:
         normal = self._normal(state.position)
         f_n = float(normal @ F_c[:3])
         was_in_contact = self.contact.in_contact
+        target_in = target
         if self._sensing is not None:  # a noisy sensor raises the threshold (never lowers it)
             self.contact.raise_threshold(
                 self._sensing.contact_threshold(self.contact.base_threshold)
             )
         in_contact = self.contact.update(f_n)
         self._flags = ()
-        push = self._margin.push(state.q, self._torque_limit.limits)
-        bounds = self._bounds(state, self._tau_prev)
-        held = (
-            was_in_contact
-            and not in_contact
-            and self._continuous
-            and self._qp_path is not None
-            and not self._qp_path.holds_off(self._free_tick(state, target, F_c, f_n, push, bounds))
-        )
-        if held:  # free mode would drop the tool back onto the surface: stay in contact
-            self.contact.hold()
-            in_contact = True
-        if self._normals is not None:
-            self._normals.update(F_c[:3], state.twist[:3], normal, in_contact)
         if self._resume and self._loss is not None:  # resume from the measured force
             self._loss.start_ramp(f_n)
         self._resume = False
-        if self._loss is not None:
-            heights = (
-                float(self.surface.phi(state.position)),
-                float(self.surface.phi(target.position)),
+        push = self._margin.push(state.q, self._torque_limit.limits)
+        bounds = self._bounds(state, self._tau_prev)
+        modes = (was_in_contact and self._continuous, in_contact)
+        releasing = modes == (True, False) and self._qp_path is not None
+        if releasing:  # only a tool at the surface can rest on it (deeper: surface missing)
+            depth = (self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS).depth
+            releasing = float(self.surface.phi(state.position)) >= -depth
+        loss = copy.copy(self._loss) if releasing else None  # its state before this tick
+        tick, target = self._tick(state, target, wrench, normal, f_n, modes, push, bounds)
+        if releasing and not self._qp_path.holds_off(tick):  # type: ignore[union-attr]
+            # free mode would drop the tool back onto the surface: stay in contact mode
+            self.contact.hold()
+            in_contact = True
+            self._loss = loss
+            tick, target = self._tick(
+                state, target_in, wrench, normal, f_n, (True, True), push, bounds
             )
-            adjusted = self._loss.adjust(
-                target,
-                wrench,
-                state.position,
-                normal,
-                heights,
-                (was_in_contact and self._continuous, in_contact),
-                self.contact.threshold,
-            )
-            target, self._flags = adjusted.target, adjusted.flags
-            F_c[:] = adjusted.wrench[: self.m]
-        if held:
             self._flags = (*self._flags, "release_held")
-        self._f_d = target.force
-        integral = self._integral.value if in_contact else 0.0
-        ref = self._refs.build(
-            state,
-            target,
-            normal if in_contact else None,
-            F_c,
-            f_n,
-            target.rotation,
-            posture_push=push,
-            integral=integral,
-        )
-        tick = Tick(state, ref, bounds, self._law, self.formulation)
+        if self._normals is not None:
+            self._normals.update(F_c[:3], state.twist[:3], normal, in_contact)
         if self._supervisor is not None:
             error = abs(f_n - target.force) if in_contact else 0.0
             binds = tick.bounds.outside(tick.closed_form)
@@ -510,20 +487,47 @@ class HybridController:
             self._supervisor.was_binding = bool(cmd.active)
         return cmd
 
-    def _free_tick(
+    def _tick(
         self,
         state: RobotState,
         target: Target,
-        F_c: np.ndarray,
+        wrench: np.ndarray,
+        normal: np.ndarray,
         f_n: float,
+        modes: tuple[bool, bool],
         push: np.ndarray | None,
         bounds: Bounds,
-    ) -> Tick:
-        """This tick in free mode with the caller's target (for the release check)."""
+    ) -> tuple[Tick, Target]:
+        """This tick's problem in the mode ``modes[1]`` (``modes``: contact mode on the
+        previous tick, when this one follows it, and on this one), after the contact-loss
+        policy; returns it with the target the law gets (sets the tick's flags and f_d)."""
+        in_contact = modes[1]
+        F_c = np.zeros(self.m)
+        k = min(self.m, wrench.shape[0])
+        F_c[:k] = wrench[:k]
+        self._flags = ()
+        if self._loss is not None:
+            heights = (
+                float(self.surface.phi(state.position)),
+                float(self.surface.phi(target.position)),
+            )
+            adjusted = self._loss.adjust(
+                target, wrench, state.position, normal, heights, modes, self.contact.threshold
+            )
+            target, self._flags = adjusted.target, adjusted.flags
+            F_c[:] = adjusted.wrench[: self.m]
+        self._f_d = target.force
         ref = self._refs.build(
-            state, target, None, F_c, f_n, target.rotation, posture_push=push, integral=0.0
+            state,
+            target,
+            normal if in_contact else None,
+            F_c,
+            f_n,
+            target.rotation,
+            posture_push=push,
+            integral=self._integral.value if in_contact else 0.0,
         )
-        return Tick(state, ref, bounds, self._law, self.formulation)
+        return Tick(state, ref, bounds, self._law, self.formulation), target
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""

@@ -88,9 +88,9 @@ class QPPath:
         """Whether free mode can carry the tool where it is: on ``tick`` (a free-mode tick),
         the closed form fits the limits, or the QP meets the motion level at some motion
         scale s ∈ [0, 1] (:func:`~hqp_hybrid.formulation.base.motion_met`; at s = 0 the
-        damping alone, the tool brought to rest). False when not even that is possible: the
-        arm cannot hold its own weight off the surface within the torque limits. A failed
-        solve answers True (no claim either way)."""
+        damping alone, the tool brought to rest). False when not even that is possible: at a
+        tool resting on the surface, the arm cannot hold its own weight off it within the
+        torque limits. A failed solve answers True (no claim either way)."""
         if not tick.bounds.outside(tick.closed_form):
             return True
         problem = tick.problem
