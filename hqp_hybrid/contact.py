@@ -19,6 +19,7 @@ class ContactMonitor:
         self.threshold = options.threshold
         self.release = options.release_ratio * options.threshold
         self.in_contact = False
+        self.held = False  # contact mode kept below the release level (see hold)
 
     def raise_threshold(self, threshold: float) -> None:
         """Use ``threshold`` (N) instead of the configured one, keeping the release ratio (a
@@ -28,6 +29,8 @@ class ContactMonitor:
 
     def update(self, f_n: float) -> bool:
         """Feed this tick's f_n; returns whether the controller is in contact mode."""
+        if not self.in_contact or f_n > self.threshold:  # a release went through, or contact
+            self.held = False
         if self.in_contact:
             if f_n < self.release:
                 self.in_contact = False
@@ -37,9 +40,10 @@ class ContactMonitor:
 
     def hold(self) -> None:
         """Stay in contact mode this tick although f_n fell below the release level (the
-        controller's call when free mode could not hold the tool off the surface)."""
-        self.in_contact = True
+        controller's call when free mode could not hold the tool off the surface). :attr:`held`
+        stays set until a release goes through or f_n exceeds the threshold again."""
+        self.in_contact = self.held = True
 
     def reset(self) -> None:
         """Back to free mode."""
-        self.in_contact = False
+        self.in_contact = self.held = False

@@ -454,6 +454,7 @@ class HybridController:
         self._resume = False
         push = self._margin.push(state.q, self._torque_limit.limits)
         bounds = self._bounds(state, self._tau_prev)
+        held = self.contact.held  # the last release was refused, and none went through since
         modes = (was_in_contact and self._continuous, in_contact)
         releasing = modes == (True, False) and self._qp_path is not None
         if releasing:  # only a tool at the surface can rest on it (deeper: surface missing)
@@ -461,7 +462,7 @@ class HybridController:
             releasing = float(self.surface.phi(state.position)) >= -depth
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
         tick, target = self._tick(state, target, wrench, normal, f_n, modes, push, bounds)
-        if releasing and not self._qp_path.holds_off(tick):  # type: ignore[union-attr]
+        if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]
             # free mode would drop the tool back onto the surface: stay in contact mode
             self.contact.hold()
             in_contact = True

@@ -84,13 +84,16 @@ class QPPath:
             scale=min(1.0, max(0.0, problem.scale_of(x))),
         )
 
-    def holds_off(self, tick: Tick) -> bool:
+    def holds_off(self, tick: Tick, whole: bool = False) -> bool:
         """Whether free mode can carry the tool where it is: on ``tick`` (a free-mode tick),
         the closed form fits the limits, or the QP meets the motion level at some motion
         scale s ∈ [0, 1] (:func:`~hqp_hybrid.formulation.base.motion_met`; at s = 0 the
         damping alone, the tool brought to rest). False when not even that is possible: at a
         tool resting on the surface, the arm cannot hold its own weight off it within the
-        torque limits. A failed solve answers True (no claim either way)."""
+        torque limits. With ``whole`` (a release already refused), True only when the QP
+        meets the motion at s = 1, the whole reference: the hysteresis of the check, from
+        "not even at rest" to "all of it". A failed solve answers True (no claim either
+        way)."""
         if not tick.bounds.outside(tick.closed_form):
             return True
         problem = tick.problem
@@ -98,6 +101,8 @@ class QPPath:
         if not result.ok:
             return True
         residuals = dict(zip(problem.level_names(), result.level_residuals, strict=True))
+        if whole and problem.scale_of(result.x) < 1.0 - 1e-9:
+            return False
         return motion_met(problem, residuals)
 
     def _closed_form_fits(self, tick: Tick) -> bool:

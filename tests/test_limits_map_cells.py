@@ -39,11 +39,12 @@ def cell(robot: str, cap: float, freq: float, point: int) -> tuple[dict, dict]:
 
 
 def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
-    """xArm7, 0.30×, 1 Hz, near point: measured QP 0.063 N / 34.3 N / 3.09 mm / 3 switches,
+    """xArm7, 0.30×, 1 Hz, near point: measured QP 0.063 N / 34.3 N / 3.09 mm / 1 switch (the tool
+    stays on the table through the lift and the retreat, flagged ``release_held``),
     clipped 8.541 N / 167.4 N / 129.92 mm / 10 switches."""
     qp, clipped = cell("xarm7", 0.30, 1.0, 0)
     assert qp["completed"] and clipped["completed"]
-    assert qp["mode_switches"] <= 4, qp["mode_switches"]
+    assert qp["mode_switches"] <= 2, qp["mode_switches"]
     assert qp["force_rms"] <= 0.5, qp["force_rms"]
     assert qp["max_fn"] <= 45.0, qp["max_fn"]
     assert lm.verdict(qp, clipped) == "win"
