@@ -53,11 +53,33 @@ def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
 def test_panda_far_020_half_hz_no_chatter_after_lift_off() -> None:
     """Panda, 0.20×, 0.5 Hz, far point: measured QP 0.018 N / 33.5 N / 0.00 mm / 3 switches,
     clipped 2.122 N / 55.4 N / 0.65 mm / 2 switches. The third switch is the tool falling back
-    once onto the table after the lift-off (the null-space posture motion carries the arm to a
-    configuration it cannot hold): the verdict is still a loss, by that one switch."""
+    once onto the table after the lift-off (the self-motion, driven by the torque-margin push,
+    swings the arm to a configuration it cannot hold): the verdict is still a loss, by that one
+    switch."""
     qp, clipped = cell("panda", 0.20, 0.5, 1)
     assert qp["completed"] and clipped["completed"]
     assert qp["mode_switches"] <= 4, qp["mode_switches"]
     assert qp["force_rms"] <= 0.05, qp["force_rms"]
     assert qp["tangential_rms_mm"] <= 0.05, qp["tangential_rms_mm"]
     assert qp["max_fn"] <= 1.1 * clipped["max_fn"] + 0.5, (qp["max_fn"], clipped["max_fn"])
+
+
+def test_a_refused_release_is_remembered_until_contact_or_a_release() -> None:
+    """ContactMonitor.held: set by hold(), kept through the next release attempts (the
+    controller then asks free mode for the whole reference), cleared by f_n above the threshold
+    or by a release that went through."""
+    from hqp_hybrid.contact import ContactMonitor
+
+    m = ContactMonitor()
+    assert m.update(2.0) and not m.held
+    assert not m.update(0.1)  # a release: the controller may refuse it
+    m.hold()
+    assert m.in_contact and m.held
+    assert not m.update(0.1) and m.held  # the next attempt still knows the last was refused
+    m.hold()
+    assert m.update(2.0) and not m.held  # pressed again: an ordinary contact
+    assert not m.update(0.1)
+    assert not m.update(0.1) and not m.held  # the release went through
+    m.hold()
+    m.reset()
+    assert not m.in_contact and not m.held
