@@ -457,9 +457,9 @@ class HybridController:
         held = self.contact.held  # the last release was refused, and none went through since
         modes = (was_in_contact and self._continuous, in_contact)
         releasing = modes == (True, False) and self._qp_path is not None
-        if releasing:  # only a tool at the surface can rest on it (deeper: surface missing)
-            depth = (self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS).depth
-            releasing = float(self.surface.phi(state.position)) >= -depth
+        if releasing:  # only a tool at the surface rests on it: within the contact-loss band
+            band = self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS
+            releasing = -band.depth <= float(self.surface.phi(state.position)) <= band.guard
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
         tick, target = self._tick(state, target, wrench, normal, f_n, modes, push, bounds)
         if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]
