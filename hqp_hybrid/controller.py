@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 
 from hqp_hybrid import _validate
-from hqp_hybrid.bounds import BoundsBuilder
+from hqp_hybrid.bounds import Bounds, BoundsBuilder
 from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.contact import ContactMonitor
 from hqp_hybrid.contact_loss import ContactLossPolicy
@@ -441,47 +442,37 @@ class HybridController:
         normal = self._normal(state.position)
         f_n = float(normal @ F_c[:3])
         was_in_contact = self.contact.in_contact
+        target_in = target
         if self._sensing is not None:  # a noisy sensor raises the threshold (never lowers it)
             self.contact.raise_threshold(
                 self._sensing.contact_threshold(self.contact.base_threshold)
             )
         in_contact = self.contact.update(f_n)
         self._flags = ()
-        if self._normals is not None:
-            self._normals.update(F_c[:3], state.twist[:3], normal, in_contact)
         if self._resume and self._loss is not None:  # resume from the measured force
             self._loss.start_ramp(f_n)
         self._resume = False
-        if self._loss is not None:
-            heights = (
-                float(self.surface.phi(state.position)),
-                float(self.surface.phi(target.position)),
-            )
-            adjusted = self._loss.adjust(
-                target,
-                wrench,
-                state.position,
-                normal,
-                heights,
-                (was_in_contact and self._continuous, in_contact),
-                self.contact.threshold,
-            )
-            target, self._flags = adjusted.target, adjusted.flags
-            F_c[:] = adjusted.wrench[: self.m]
-        self._f_d = target.force
-        integral = self._integral.value if in_contact else 0.0
         push = self._margin.push(state.q, self._torque_limit.limits)
-        ref = self._refs.build(
-            state,
-            target,
-            normal if in_contact else None,
-            F_c,
-            f_n,
-            target.rotation,
-            posture_push=push,
-            integral=integral,
-        )
-        tick = Tick(state, ref, self._bounds(state, self._tau_prev), self._law, self.formulation)
+        bounds = self._bounds(state, self._tau_prev)
+        held = self.contact.held  # the last release was refused, and none went through since
+        modes = (was_in_contact and self._continuous, in_contact)
+        releasing = modes == (True, False) and self._qp_path is not None
+        if releasing:  # only a tool at the surface rests on it: within the contact-loss band
+            band = self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS
+            releasing = -band.depth <= float(self.surface.phi(state.position)) <= band.guard
+        loss = copy.copy(self._loss) if releasing else None  # its state before this tick
+        tick, target = self._tick(state, target, wrench, normal, f_n, modes, push, bounds)
+        if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]
+            # free mode would drop the tool back onto the surface: stay in contact mode
+            self.contact.hold()
+            in_contact = True
+            self._loss = loss
+            tick, target = self._tick(
+                state, target_in, wrench, normal, f_n, (True, True), push, bounds
+            )
+            self._flags = (*self._flags, "release_held")
+        if self._normals is not None:
+            self._normals.update(F_c[:3], state.twist[:3], normal, in_contact)
         if self._supervisor is not None:
             error = abs(f_n - target.force) if in_contact else 0.0
             binds = tick.bounds.outside(tick.closed_form)
@@ -496,6 +487,48 @@ class HybridController:
         if self._supervisor is not None:
             self._supervisor.was_binding = bool(cmd.active)
         return cmd
+
+    def _tick(
+        self,
+        state: RobotState,
+        target: Target,
+        wrench: np.ndarray,
+        normal: np.ndarray,
+        f_n: float,
+        modes: tuple[bool, bool],
+        push: np.ndarray | None,
+        bounds: Bounds,
+    ) -> tuple[Tick, Target]:
+        """This tick's problem in the mode ``modes[1]`` (``modes``: contact mode on the
+        previous tick, when this one follows it, and on this one), after the contact-loss
+        policy; returns it with the target the law gets (sets the tick's flags and f_d)."""
+        in_contact = modes[1]
+        F_c = np.zeros(self.m)
+        k = min(self.m, wrench.shape[0])
+        F_c[:k] = wrench[:k]
+        self._flags = ()
+        if self._loss is not None:
+            heights = (
+                float(self.surface.phi(state.position)),
+                float(self.surface.phi(target.position)),
+            )
+            adjusted = self._loss.adjust(
+                target, wrench, state.position, normal, heights, modes, self.contact.threshold
+            )
+            target, self._flags = adjusted.target, adjusted.flags
+            F_c[:] = adjusted.wrench[: self.m]
+        self._f_d = target.force
+        ref = self._refs.build(
+            state,
+            target,
+            normal if in_contact else None,
+            F_c,
+            f_n,
+            target.rotation,
+            posture_push=push,
+            integral=self._integral.value if in_contact else 0.0,
+        )
+        return Tick(state, ref, bounds, self._law, self.formulation), target
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""
