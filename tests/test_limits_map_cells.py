@@ -83,3 +83,26 @@ def test_a_refused_release_is_remembered_until_contact_or_a_release() -> None:
     m.hold()
     m.reset()
     assert not m.in_contact and not m.held
+
+
+@cache
+def run(robot: str, cap: float, freq: float, point: int, variant: str) -> dict:
+    return lm.run_cell((robot, cap, freq, point, variant))
+
+
+def test_panda_over_demand_keeps_the_force_without_torque_jumps() -> None:
+    """Panda, 0.22×, 1.5 Hz, near point: the limits cannot carry the circle. Measured with the
+    motion scale's band: QP 0.144 N / 10.7 N / 2 switches (clipped 5.30 N / 25.3 N); without the
+    band the scale's vertex jumped (the shoulder torque over its whole range in a tick) and the
+    QP lost the contact: 20.66 N / 257 N / 5 switches. With time scaling the tool stays on the
+    slowed path: 0.70 mm (6.71 mm when the follower slowed the reference a second time)."""
+    qp = run("panda", 0.22, 1.5, 0, "qp")
+    assert qp["completed"]
+    assert qp["force_rms"] <= 0.5, qp["force_rms"]
+    assert qp["max_fn"] <= 15.0, qp["max_fn"]
+    assert qp["mode_switches"] <= 2, qp["mode_switches"]
+    scaled = run("panda", 0.22, 1.5, 0, "qp+time scaling")
+    assert scaled["completed"] and scaled["mode_switches"] <= 2
+    assert scaled["force_rms"] <= 0.5, scaled["force_rms"]
+    assert scaled["tangential_rms_mm"] <= 2.0, scaled["tangential_rms_mm"]
+    assert scaled["min_scale"] < 0.5 and scaled["slide_time"] > 3.5  # the path did slow down
