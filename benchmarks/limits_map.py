@@ -120,7 +120,8 @@ def tables(rows: list[dict]) -> str:
         cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
     head = (
         "| robot | cap | Hz | point | clipped: F RMS / max f_n / tang. / sw | QP | QP, time scaled "
-        "(min s, slide s) | verdict |\n|---|---|---|---|---|---|---|---|\n"
+        "(min s, slide s) | verdict | verdict, time scaled |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
     )
 
     def short(r: dict | None) -> str:
@@ -141,10 +142,11 @@ def tables(rows: list[dict]) -> str:
         if ts is not None and "error" not in ts:
             ts_text += f" ({ts['min_scale']:.2f}, {ts['slide_time']:.2f})"
         v = verdict(c["qp"], c["clipped"]) if "qp" in c and "clipped" in c else "-"
+        v_ts = verdict(ts, c["clipped"]) if ts is not None and "clipped" in c else "-"
         robot, cap, freq, point = key
         lines.append(
             f"| {robot} | {cap:g}× | {freq:g} | {'near' if point == 0 else 'far'} | "
-            f"{short(c.get('clipped'))} | {short(c.get('qp'))} | {ts_text} | {v} |"
+            f"{short(c.get('clipped'))} | {short(c.get('qp'))} | {ts_text} | {v} | {v_ts} |"
         )
     return head + "\n".join(lines) + "\n"
 

@@ -39,9 +39,9 @@ def cell(robot: str, cap: float, freq: float, point: int) -> tuple[dict, dict]:
 
 
 def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
-    """xArm7, 0.30×, 1 Hz, near point: measured QP 0.063 N / 34.3 N / 3.09 mm / 1 switch (the tool
-    stays on the table through the lift and the retreat, flagged ``release_held``),
-    clipped 8.541 N / 167.4 N / 129.92 mm / 10 switches."""
+    """xArm7, 0.30×, 1 Hz, near point: measured QP 0.048 N / 13.4 N / 3.15 mm / 2 switches (the
+    tool rests on the table where free mode could not hold it off, flagged ``release_held``),
+    clipped 8.541 N / 167.4 N / 129.92 mm / 10 switches; 19 switches before the check."""
     qp, clipped = cell("xarm7", 0.30, 1.0, 0)
     assert qp["completed"] and clipped["completed"]
     assert qp["mode_switches"] <= 2, qp["mode_switches"]
@@ -51,17 +51,17 @@ def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
 
 
 def test_panda_far_020_half_hz_no_chatter_after_lift_off() -> None:
-    """Panda, 0.20×, 0.5 Hz, far point: measured QP 0.018 N / 33.5 N / 0.00 mm / 3 switches,
-    clipped 2.122 N / 55.4 N / 0.65 mm / 2 switches. The third switch is the tool falling back
-    once onto the table after the lift-off (the self-motion, driven by the torque-margin push,
-    swings the arm to a configuration it cannot hold): the verdict is still a loss, by that one
-    switch."""
+    """Panda, 0.20×, 0.5 Hz, far point: measured QP 0.018 N / 10.2 N / 0.005 mm / 2 switches,
+    clipped 2.122 N / 55.4 N / 0.65 mm / 2 switches. Before the release check and the scale's
+    band the QP switched 15–22 times here (the tool falling back onto the table after the
+    lift-off) and touched down at 32.8–33.5 N."""
     qp, clipped = cell("panda", 0.20, 0.5, 1)
     assert qp["completed"] and clipped["completed"]
-    assert qp["mode_switches"] <= 4, qp["mode_switches"]
+    assert qp["mode_switches"] <= 2, qp["mode_switches"]
     assert qp["force_rms"] <= 0.05, qp["force_rms"]
     assert qp["tangential_rms_mm"] <= 0.05, qp["tangential_rms_mm"]
-    assert qp["max_fn"] <= 1.1 * clipped["max_fn"] + 0.5, (qp["max_fn"], clipped["max_fn"])
+    assert qp["max_fn"] <= 15.0, qp["max_fn"]
+    assert lm.verdict(qp, clipped) == "win"
 
 
 def test_a_refused_release_is_remembered_until_contact_or_a_release() -> None:
