@@ -188,3 +188,19 @@ def test_a_backoff_on_a_level_that_is_not_one_variable_is_refused():
     )
     with pytest.raises(ValueError, match="backoff"):
         HierarchicalSolver(3, [1, 1, 3]).solve(prob)
+
+
+@pytest.mark.parametrize("backoff", [-0.1, 1.5, float("nan")])
+def test_a_backoff_outside_zero_one_is_refused(backoff):
+    scale = np.array([[0.0, 0.0, 1.0]])
+    prob = Problem(
+        levels=[
+            Level("motion", np.array([[1.0, 1.0, -2.0]]), np.zeros(1)),
+            Level("scale", scale, np.ones(1), backoff=backoff),
+            Level("posture", np.eye(3), np.zeros(3)),
+        ],
+        lb=np.array([-1.0, -1.0, 0.0]),
+        ub=np.array([1.0, 1.0, 1.0]),
+    )
+    with pytest.raises(ValueError, match="backoff must lie in"):
+        HierarchicalSolver(3, [1, 1, 3]).solve(prob)

@@ -48,7 +48,7 @@ class Level:
             program, whose optimum jumps between vertices of the feasible polytope as the
             data move; the band leaves the levels below a neighbourhood of the optimum to
             choose from, so the solution moves continuously with the data. w is 0 when the
-            level is met, so nothing changes then. 0 (the default): hold x_j*.
+            level is met, so nothing changes then. In [0, 1]; 0 (the default): hold x_j*.
     """
 
     name: str

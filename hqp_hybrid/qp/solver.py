@@ -353,10 +353,14 @@ def _band(problem: Problem, checked: Checked, hard: HardRows) -> tuple[int, int,
     in ``hard`` and its target t = b/a; None without one.
 
     Raises:
-        ValueError: the level is not one row on one variable, or that variable has no finite
-            lower bound.
+        ValueError: a backoff outside [0, 1], a level with one that is not one row on one
+            variable, or whose variable has no finite lower bound.
     """
     for k, level in enumerate(problem.levels):
+        if not 0.0 <= level.backoff <= 1.0:
+            raise ValueError(
+                f"levels[{k}] ({level.name!r}): backoff must lie in [0, 1], got {level.backoff}"
+            )
         if level.backoff > 0.0 and checked.A[k].shape[0]:
             j, a = coordinate(checked.A[k])
             row = hard.G0.shape[0] - checked.A[k].shape[1] + j
