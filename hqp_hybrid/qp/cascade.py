@@ -219,7 +219,7 @@ def solve_level(
     *,
     reduce_after: bool,
     warm_x: FloatArray | None = None,
-    backoff: float = 0.0,
+    band: Band | None = None,
 ) -> LevelOutcome:
     """Solve one level in the null space of the levels above; update ``reduction`` in place.
 
@@ -236,9 +236,9 @@ def solve_level(
         settings: Numerical settings.
         reduce_after: Compute the null space for a following level.
         warm_x: This level's solution at the previous tick (primal warm start).
-        backoff: The level's :attr:`~hqp_hybrid.qp.problem.Level.backoff`: when it is short,
-            its variable's lower bound in ``hard`` is raised to the band's lower end and the
-            basis is left as it is (the levels below may move the variable within the band).
+        band: The level's backoff band (:class:`Band`): when it is short, its variable's
+            lower bound in ``hard`` is raised to the band's lower end and the basis is left as
+            it is (the levels below may move the variable within the band).
     """
     d = reduction.Z.shape[1]
     if d == 0 or A.shape[0] == 0:
@@ -317,46 +317,59 @@ def solve_level(
     # if needed), not here: one check per solve instead of one per level
     reduction.x = reduction.x + np.dot(reduction.Z, z)
     reduction.feasible = True
-    if backoff > 0.0 and _open_band(reduction.x, A, b, hard, backoff):
+    if band is not None and band.open(reduction.x, hard):
         return LevelOutcome("solved", iterations)  # the levels below move within the band
     if reduce_after:
         _shrink(reduction, AZn, svd, rank, G, g, duals, dead, settings)
     return LevelOutcome("solved", iterations)
 
 
-def coordinate(A: FloatArray) -> tuple[int, float]:
-    """(j, a) of a one-row level A = a e_jᵀ with a > 0.
+class Band(NamedTuple):
+    """A level's backoff band (:attr:`~hqp_hybrid.qp.problem.Level.backoff`): the level's index
+    ``k``, its variable ``j`` with its bound row ``row`` in :class:`HardRows`, its target
+    t = b/a and the backoff."""
+
+    k: int
+    j: int
+    row: int
+    target: float
+    backoff: float
+
+    def width(self, x: FloatArray, lower: float) -> float:
+        """w = min(backoff · (x_j − lb_j), t − x_j); 0 when the level is met (to 1e-9
+        relative) or x_j sits on its lower bound."""
+        xj = float(x[self.j])
+        w = min(self.backoff * (xj - lower), self.target - xj)
+        return w if w > 1e-9 * (1.0 + abs(self.target)) else 0.0
+
+    def open(self, x: FloatArray, hard: HardRows) -> bool:
+        """Raise the variable's lower bound in ``hard`` to x_j − w if the level is short at
+        ``x``; whether it was."""
+        w = self.width(x, float(hard.lo0[self.row]))
+        if w == 0.0:
+            return False
+        hard.lo0[self.row] = float(x[self.j]) - w
+        return True
+
+
+def band_of(k: int, A: FloatArray, b: FloatArray, backoff: float, hard: HardRows) -> Band:
+    """The :class:`Band` of level ``k`` (A, b) with ``backoff`` ∈ (0, 1].
 
     Raises:
-        ValueError: ``A`` is not such a row (a level with a backoff must be).
+        ValueError: A is not one row a e_jᵀ with a > 0, or x_j has no finite lower bound.
     """
     nonzero = np.flatnonzero(A[0]) if A.shape[0] == 1 else ()
     if len(nonzero) != 1 or not A[0, nonzero[0]] > 0.0:
-        raise ValueError("a level with a backoff must be one row a e_j^T with a > 0 (one variable)")
+        raise ValueError(
+            f"levels[{k}] has a backoff: it must be one row a e_j^T with a > 0 (one variable)"
+        )
     j = int(nonzero[0])
-    return j, float(A[0, j])
-
-
-def band_width(xj: float, target: float, lower: float, backoff: float) -> float:
-    """w = min(backoff · (x_j − lb_j), t − x_j) of :attr:`~hqp_hybrid.qp.problem.Level.backoff`;
-    0 when the level is met (to 1e-9 relative) or x_j sits on its lower bound."""
-    w = min(backoff * (xj - lower), target - xj)
-    return w if w > 1e-9 * (1.0 + abs(target)) else 0.0
-
-
-def _open_band(x: FloatArray, A: FloatArray, b: FloatArray, hard: HardRows, backoff: float) -> bool:
-    """Raise the lower bound of the level's variable to x_j − w in ``hard`` (its bound row, in
-    the identity block of G0) if the level is short; whether it was."""
-    j, a = coordinate(A)
-    row = hard.G0.shape[0] - x.shape[0] + j
-    lower = float(hard.lo0[row])
-    if not math.isfinite(lower):
-        raise ValueError("a level with a backoff needs a finite lower bound on its variable")
-    w = band_width(float(x[j]), float(b[0]) / a, lower, backoff)
-    if w == 0.0:
-        return False
-    hard.lo0[row] = float(x[j]) - w
-    return True
+    row = hard.G0.shape[0] - A.shape[1] + j
+    if not math.isfinite(float(hard.lo0[row])):
+        raise ValueError(
+            f"levels[{k}] has a backoff: its variable x[{j}] needs a finite lower bound"
+        )
+    return Band(k, j, row, float(b[0]) / float(A[0, j]), backoff)
 
 
 def _regulariser(

@@ -22,8 +22,8 @@ from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.qp.active_set import WorkingSet, certified_solution, working_set
 from hqp_hybrid.qp.backends import QPBackend, make_backend
 from hqp_hybrid.qp.cascade import (
-    band_width,
-    coordinate,
+    Band,
+    band_of,
     ensure_feasible,
     initial_reduction,
     solve_level,
@@ -184,7 +184,7 @@ class HierarchicalSolver:
         status, solved, iterations = "solved", 0, 0
         history: list[tuple[int, FloatArray]] = []  # (levels solved, x) after each QP
         x_band: FloatArray | None = None  # the optimum of a level whose band opened
-        band_lower = float(hard.lo0[band[1]]) if band is not None else 0.0
+        band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if self.priorities == "strict":
             last = max((k for k, r in enumerate(self.level_rows) if r > 0), default=-1)
             for k in range(n_levels):
@@ -197,7 +197,7 @@ class HierarchicalSolver:
                     self._cascade,
                     reduce_after=k < last,
                     warm_x=self._warm[k] if self.settings.warm_start else None,
-                    backoff=problem.levels[k].backoff,
+                    band=band if band is not None and k == band.k else None,
                 )
                 iterations += out.iterations
                 if out.status not in ("solved", "skipped"):
@@ -207,7 +207,7 @@ class HierarchicalSolver:
                 if out.status == "solved":
                     self._warm[k] = reduction.x
                     history.append((solved, reduction.x))
-                    if band is not None and k == band[0] and hard.lo0[band[1]] > band_lower:
+                    if band is not None and k == band.k and hard.lo0[band.row] > band_lower:
                         x_band = reduction.x  # the band opened
         else:
             out = solve_weighted(
@@ -249,7 +249,7 @@ class HierarchicalSolver:
         problem: Problem,
         hard: HardRows,
         ws: WorkingSet,
-        band: tuple[int, int, float] | None,
+        band: Band | None,
     ) -> tuple[FloatArray, FloatArray | None] | None:
         """The optimum from the last optimum's working set, certified (see
         :mod:`hqp_hybrid.qp.active_set`), and the banded level's optimum if its band opened.
@@ -262,14 +262,10 @@ class HierarchicalSolver:
         first = certified_solution(checked, hard, ws if band is None else self._band_set or ws, tol)
         if first is None or band is None:
             return None if first is None else (first[0], None)
-        k, row, target = band
-        x_star = first[0]
-        lower = float(hard.lo0[row])
-        j = row - (hard.G0.shape[0] - x_star.shape[0])
-        w = band_width(float(x_star[j]), target, lower, problem.levels[k].backoff)
-        if w == 0.0:
+        x_star, k = first[0], band.k
+        lower = float(hard.lo0[band.row])
+        if not band.open(x_star, hard):
             return x_star, None
-        hard.lo0[row] = float(x_star[j]) - w
         rest = checked._replace(
             A=checked.A[:k] + checked.A[k + 1 :],
             b=checked.b[:k] + checked.b[k + 1 :],
@@ -277,7 +273,7 @@ class HierarchicalSolver:
         )
         second = certified_solution(rest, hard, ws, tol)
         if second is None:
-            hard.lo0[row] = lower  # the cascade opens the band itself
+            hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
         return second[0], x_star
 
@@ -348,13 +344,13 @@ class HierarchicalSolver:
         )
 
 
-def _band(problem: Problem, checked: Checked, hard: HardRows) -> tuple[int, int, float] | None:
-    """(k, row, target) of the first level with a backoff: its index, its variable's bound row
-    in ``hard`` and its target t = b/a; None without one.
+def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
+    """The :class:`~hqp_hybrid.qp.cascade.Band` of the first level with a backoff; None without
+    one.
 
     Raises:
-        ValueError: a backoff outside [0, 1], a level with one that is not one row on one
-            variable, or whose variable has no finite lower bound.
+        ValueError: a backoff outside [0, 1], or a level with one that is not one row on one
+            variable, or whose variable has no finite lower bound (the message names it).
     """
     for k, level in enumerate(problem.levels):
         if not 0.0 <= level.backoff <= 1.0:
@@ -362,12 +358,5 @@ def _band(problem: Problem, checked: Checked, hard: HardRows) -> tuple[int, int,
                 f"levels[{k}] ({level.name!r}): backoff must lie in [0, 1], got {level.backoff}"
             )
         if level.backoff > 0.0 and checked.A[k].shape[0]:
-            j, a = coordinate(checked.A[k])
-            row = hard.G0.shape[0] - checked.A[k].shape[1] + j
-            if not math.isfinite(float(hard.lo0[row])):
-                raise ValueError(
-                    f"levels[{k}] ({level.name!r}) has a backoff: its variable x[{j}] needs a "
-                    "finite lower bound"
-                )
-            return k, row, float(checked.b[k][0]) / a
+            return band_of(k, checked.A[k], checked.b[k], level.backoff, hard)
     return None
