@@ -463,14 +463,14 @@ class HybridController:
             band = self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS
             releasing = -band.depth <= float(self.surface.phi(state.position)) <= 0.0
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
-        tick, target = self._tick(state, target, wrench, normal, f_n, modes, push, bounds)
+        tick, target = self._tick(state, target, wrench, F_c, normal, f_n, modes, push, bounds)
         if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]
             # free mode would drop the tool back onto the surface: stay in contact mode
             self.contact.hold()
             in_contact = True
             self._loss = loss
             tick, target = self._tick(
-                state, target_in, wrench, normal, f_n, (True, True), push, bounds
+                state, target_in, wrench, F_c, normal, f_n, (True, True), push, bounds
             )
             self._flags = (*self._flags, "release_held")
         if self._normals is not None:
@@ -495,6 +495,7 @@ class HybridController:
         state: RobotState,
         target: Target,
         wrench: np.ndarray,
+        F_c: np.ndarray,
         normal: np.ndarray,
         f_n: float,
         modes: tuple[bool, bool],
@@ -503,11 +504,10 @@ class HybridController:
     ) -> tuple[Tick, Target]:
         """This tick's problem in the mode ``modes[1]`` (``modes``: contact mode on the
         previous tick, when this one follows it, and on this one), after the contact-loss
-        policy; returns it with the target the law gets (sets the tick's flags and f_d)."""
+        policy; returns it with the target the law gets (sets the tick's flags and f_d).
+        ``F_c`` is the wrench in the task's dimension (not modified)."""
         in_contact = modes[1]
-        F_c = np.zeros(self.m)
-        k = min(self.m, wrench.shape[0])
-        F_c[:k] = wrench[:k]
+        F_c = F_c.copy()  # the contact-loss policy may replace it
         self._flags = ()
         if self._loss is not None:
             heights = (
