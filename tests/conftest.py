@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
 import numpy as np
 import pytest
 
@@ -26,3 +31,14 @@ def random_state(robot: Robot, rng: np.random.Generator, spread: float = 0.3):
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     a, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     return a * np.sign(np.linalg.det(a))
+
+
+def load_script(relative: str, name: str) -> ModuleType:
+    """A script of the repository (``relative`` to its root, e.g. ``"benchmarks/tick.py"``)
+    imported as module ``name``, for tests that check what the script computes."""
+    path = Path(__file__).resolve().parents[1] / relative
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module

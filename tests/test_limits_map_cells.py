@@ -9,33 +9,26 @@ fall crossed the release level on every bounce.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from functools import cache
-from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 pytest.importorskip("mujoco")
 
-MAP = Path(__file__).resolve().parents[1] / "benchmarks" / "limits_map.py"
 
-
-def _module():
-    spec = importlib.util.spec_from_file_location("benchmark_limits_map", MAP)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-lm = _module()
+lm = load_script("benchmarks/limits_map.py", "benchmark_limits_map")
 
 
 @cache
+def run(robot: str, cap: float, freq: float, point: int, variant: str) -> dict:
+    """One row of the map."""
+    return lm.run_cell((robot, cap, freq, point, variant))
+
+
 def cell(robot: str, cap: float, freq: float, point: int) -> tuple[dict, dict]:
     """(QP, clipped) rows of one cell."""
-    return tuple(lm.run_cell((robot, cap, freq, point, v)) for v in ("qp", "clipped"))
+    return run(robot, cap, freq, point, "qp"), run(robot, cap, freq, point, "clipped")
 
 
 def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
@@ -83,11 +76,6 @@ def test_a_refused_release_is_remembered_until_contact_or_a_release() -> None:
     m.hold()
     m.reset()
     assert not m.in_contact and not m.held
-
-
-@cache
-def run(robot: str, cap: float, freq: float, point: int, variant: str) -> dict:
-    return lm.run_cell((robot, cap, freq, point, variant))
 
 
 def test_panda_over_demand_keeps_the_force_without_torque_jumps() -> None:

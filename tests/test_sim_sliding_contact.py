@@ -3,28 +3,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from conftest import load_script
 
 pytest.importorskip("mujoco")
 
 from hqp_hybrid.sim import MUJOCO_IMPEDANCE, ContactSettings
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "sliding_contact.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("bench_sliding_contact", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-bench = _module()
+bench = load_script("benchmarks/sliding_contact.py", "bench_sliding_contact")
 
 
 def test_at_rest_both_settings_hold_the_ball_at_a_similar_depth() -> None:

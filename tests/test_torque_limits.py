@@ -8,30 +8,19 @@ the measured numbers (they fail the suite the day they pass, so the xfail must t
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 pytest.importorskip("hqp_hybrid.controller")
 pytest.importorskip("mujoco")
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "panda_torque_limits.py"
 MAX_FORCE = 30.0
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("example_panda_torque_limits", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-ex = _module()
+ex = load_script("examples/panda_torque_limits.py", "example_panda_torque_limits")
 
 
 @cache
