@@ -21,6 +21,7 @@ import argparse
 import itertools
 import json
 import multiprocessing as mp
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -188,6 +189,20 @@ def heatmap(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def run_jobs(
+    run: Callable[[tuple], dict], jobs: list[tuple], n_jobs: int, path: Path
+) -> list[dict]:
+    """``run`` over ``jobs`` in ``n_jobs`` worker processes, each row written to ``path`` as a
+    JSON line as soon as it is done (a partial run is still a result)."""
+    rows: list[dict] = []
+    with mp.get_context("spawn").Pool(n_jobs) as pool, open(path, "w") as f:
+        for row in pool.imap_unordered(run, jobs):
+            rows.append(row)
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robots", nargs="+", default=list(POINTS), choices=list(POINTS))
@@ -207,12 +222,7 @@ def main() -> None:
         heatmap(rows, Path(f"{out}.png"))
         return
     jobs = list(itertools.product(args.robots, args.caps, args.freqs, args.points, args.variants))
-    rows: list[dict] = []
-    with mp.get_context("spawn").Pool(args.jobs) as pool, open(f"{out}.jsonl", "w") as f:
-        for row in pool.imap_unordered(run_cell, jobs):
-            rows.append(row)
-            f.write(json.dumps(row) + "\n")
-            f.flush()
+    rows = run_jobs(run_cell, jobs, args.jobs, Path(f"{out}.jsonl"))
     Path(f"{out}.md").write_text(tables(rows))
     heatmap(rows, Path(f"{out}.png"))
     print(tables(rows))

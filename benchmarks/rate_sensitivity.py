@@ -13,20 +13,18 @@ Writes ``OUT.jsonl`` (one line per run) and prints the table.
 from __future__ import annotations
 
 import argparse
-import json
-import multiprocessing as mp
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from limits_map import cell_scenario, run_jobs, run_scenario
 
 RATES = (0.0, 500.0, 1000.0, 2000.0)  # N·m/s; 0: no rate limit
 
 
 def run_one(job: tuple[str, float, float, int, str, float]) -> dict:
     """One run (in a worker process)."""
-    from limits_map import cell_scenario, run_scenario
-
     robot, cap, freq, point, variant, rate = job
     out = dict(robot=robot, cap=cap, freq=freq, point=point, variant=variant, rate=rate)
     scenario = cell_scenario(robot, cap, freq, point, variant, rate=rate or None)
@@ -78,13 +76,7 @@ def main() -> None:
         for v in args.variants
         for r in args.rates
     ]
-    rows: list[dict] = []
-    with mp.get_context("spawn").Pool(args.jobs) as pool, open(f"{out}.jsonl", "w") as f:
-        for row in pool.imap_unordered(run_one, jobs):
-            rows.append(row)
-            f.write(json.dumps(row) + "\n")
-            f.flush()
-    print(table(rows))
+    print(table(run_jobs(run_one, jobs, args.jobs, Path(f"{out}.jsonl"))))
 
 
 if __name__ == "__main__":
