@@ -326,8 +326,8 @@ def solve_level(
 
 class Band(NamedTuple):
     """A level's backoff band (:attr:`~hqp_hybrid.qp.problem.Level.backoff`): the level's index
-    ``k``, its variable ``j`` with its bound row ``row`` in :class:`HardRows`, its target
-    t = b/a and the backoff."""
+    ``k``, its variable ``j`` with its bound row ``row`` among the hard rows
+    (:class:`~hqp_hybrid.qp.guards.HardRows`), its target t = b/a and the backoff."""
 
     k: int
     j: int
