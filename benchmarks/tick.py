@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 import hqp_hybrid as hh
+from hqp_hybrid.state import StateComputer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -25,8 +26,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
     """A Panda pressing 10 N on a table while sliding, near home; ``binding`` asks for a large
     motion correction so that 0.3× torque limits bind."""
-    q = robot.q_home + rng.normal(scale=0.02, size=robot.nq)
+    # the tool on the table (height kept to first order: else, centimetres below it, the
+    # contact-loss policy finds the surface missing and asks for f = 0 on a third of the states)
+    # and not moving along its normal
+    j_n = StateComputer(robot, 6).compute(robot.q_home, np.zeros(robot.nv)).J[2]
+    dq = rng.normal(scale=0.02, size=robot.nq)
+    q = robot.q_home + dq - j_n * (j_n @ dq) / (j_n @ j_n)
     v = rng.normal(scale=0.05, size=robot.nv)
+    j_n = StateComputer(robot, 6).compute(q, v).J[2]
+    v -= j_n * (j_n @ v) / (j_n @ j_n)
     pose = robot.tool_pose(q)
     dx = np.array([0.06, 0.04, 0.0]) if binding else rng.normal(scale=0.001, size=3)
     target = hh.Target(
