@@ -485,7 +485,8 @@ class HybridController:
                 return cmd
         if self.config.solver == "closed-form":
             return clipped_command(tick, self._backend, "clipped", None, unclipped="closed_form")
-        cmd = self._qp_path.command(tick)  # type: ignore[union-attr]
+        letting_go = target.force <= self.contact.release
+        cmd = self._qp_path.command(tick, letting_go)  # type: ignore[union-attr]
         if self._supervisor is not None:
             self._supervisor.was_binding = bool(cmd.active)
         return cmd

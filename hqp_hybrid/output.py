@@ -21,6 +21,8 @@ class Command:
             ``"nonfinite_wrench"`` (also while the last good wrench is held, see ``flags``),
             ``"stale_wrench"``, ``"nonfinite_target"``, ``"singular"``, ``"solver_failure"``,
             ``"force_level"`` (the force level could not be met: the clipped closed form was sent),
+            ``"motion_level"`` (letting go in contact, the arm could not hold its motion even at
+            rest: the QP leaned on the surface with the least force that holds it),
             ``"force_error"`` / ``"lift_off"`` (the controller's ``Supervisor`` saw the measured
             force off its target, or the contact lost, while a limit bound: the clipped closed
             form is sent until the closed form fits the limits again).

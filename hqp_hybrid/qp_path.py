@@ -3,6 +3,8 @@ into a :class:`~hqp_hybrid.Command` (force-level check, short levels, motion sca
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from hqp_hybrid.fallback import clipped_command
@@ -10,8 +12,13 @@ from hqp_hybrid.formulation import Formulation, TickProblem
 from hqp_hybrid.formulation.base import motion_met
 from hqp_hybrid.options import QPOptions, SafetyOptions
 from hqp_hybrid.output import Command
-from hqp_hybrid.qp import HierarchicalSolver
+from hqp_hybrid.qp import HierarchicalSolver, QPResult
 from hqp_hybrid.tick import Tick
+
+#: Contact mode's level order for a tool that must rest on the surface: the motion level (at any
+#: motion scale) above the force level, so that the force gives way (the arm leans) rather than
+#: the arm's hold on its own weight.
+RESTING: tuple[str, ...] = ("motion", "force", "scale", "posture")
 
 
 class QPPath:
@@ -44,11 +51,34 @@ class QPPath:
                 backend=options.backend,
                 settings=options.settings,
             )
+        # strict priorities: contact mode with the motion level above the force level, for a
+        # tool that must rest on the surface (see command)
+        self._resting: HierarchicalSolver | None = None
+        if not formulation.weighted:
+            rows = formulation.dims(True).level_rows
+            self._resting_order = tuple(name for name in RESTING if name in rows)
+            dims = formulation.dims(True)
+            self._resting = HierarchicalSolver(
+                n_var=dims.n_var,
+                level_rows=[rows[name] for name in self._resting_order],
+                n_eq=dims.n_eq,
+                n_ineq=dims.n_ineq,
+                priorities="strict",
+                backend=options.backend,
+                settings=options.settings,
+            )
         self.last_problem: TickProblem | None = None
         self.last_solution: np.ndarray | None = None
 
-    def command(self, tick: Tick) -> Command:
-        """This tick's command from the QP (or the closed form, when it is the QP's optimum)."""
+    def command(self, tick: Tick, letting_go: bool = False) -> Command:
+        """This tick's command from the QP (or the closed form, when it is the QP's optimum).
+
+        ``letting_go``: the target force is at or below the contact's release level (a lift,
+        a retreat). In contact, when the QP cannot meet the motion level even at rest (s = 0:
+        the arm cannot hold its own weight within the torque limits), the QP's answer is a
+        zero-force point that lets the tool leave the surface only for the arm to fall back
+        onto it; the clipped closed form is sent instead (fault ``"motion_level"``), which
+        leaves the tool resting on the surface, as the arm can do."""
         self.last_problem = self.last_solution = None
         if self.options.fast_path and self._closed_form_fits(tick):
             return tick.command(tick.closed_form, self.backend, "fast_path", tick.ref.f_star)
@@ -66,10 +96,24 @@ class QPPath:
         if active or result.status != "solved":  # else the optimum is the closed form's
             short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
             degraded = _motion_for_scale(short_levels)
+        fault: str | None = None
+        if letting_go and tick.contact and self._resting is not None:
+            if not motion_met(problem, residuals):
+                rest = self._rest(problem)
+                if rest is not None:
+                    result, residuals = rest
+                    x, fault = result.x, "motion_level"
+                    active = tuple(name for name in result.active if name)
+                    short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
+                    degraded = _motion_for_scale(short_levels)
         f_cmd = problem.force_of(x)
         short = tick.contact and abs(f_cmd - tick.force_target()) > self.safety.force_tolerance
-        if short and self.safety.force_fallback:
-            return clipped_command(tick, self.backend, "fallback", "force_level", result.iterations)
+        if short and fault is None:
+            if self.safety.force_fallback:
+                return clipped_command(
+                    tick, self.backend, "fallback", "force_level", result.iterations
+                )
+            fault = "force_level"
         tau = tick.bounds.clip(problem.torque_of(x))  # within the solver's tolerance already
         return tick.command(
             tau,
@@ -78,11 +122,28 @@ class QPPath:
             f_cmd,
             active=active,
             degraded=degraded,
-            fault="force_level" if short else None,
+            fault=fault,
             iterations=result.iterations,
             residuals=residuals,
             scale=min(1.0, max(0.0, problem.scale_of(x))),
         )
+
+    def _rest(self, problem: TickProblem) -> tuple[QPResult, dict[str, float]] | None:
+        """The contact-mode QP with the motion level above the force level: the least normal
+        force with which the arm can hold its motion (at some s); None when it cannot even so,
+        or the solve fails."""
+        assert self._resting is not None
+        by_name = {level.name: level for level in problem.qp.levels}
+        if set(by_name) != set(self._resting_order):
+            return None
+        levels = [by_name[name] for name in self._resting_order]
+        result = self._resting.solve(dataclasses.replace(problem.qp, levels=levels))
+        if not result.ok:
+            return None
+        residuals = dict(zip(self._resting_order, result.level_residuals, strict=True))
+        if not motion_met(problem, residuals):
+            return None
+        return result, residuals
 
     def holds_off(self, tick: Tick, whole: bool = False) -> bool:
         """Whether free mode can carry the tool where it is: on ``tick`` (a free-mode tick),

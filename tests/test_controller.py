@@ -45,7 +45,7 @@ def test_tight_limits_are_never_exceeded(panda, law, priorities):
         q, v, wrench, target = pressing_tick(panda, x, dx=rng.normal(scale=0.05, size=3))
         v = rng.normal(scale=0.5, size=7)
         cmd = ctrl.step(q + rng.normal(scale=0.1, size=7), v, wrench, target)
-        assert cmd.fault in (None, "force_level")
+        assert cmd.fault in (None, "force_level", "motion_level")
         assert np.all(np.abs(cmd.tau) <= limits + 1e-9)
         bound_seen |= any(a.startswith("tau_") for a in cmd.active)
     assert bound_seen, "the test should make the torque limits bind"

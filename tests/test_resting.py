@@ -1,0 +1,102 @@
+"""A tool that must rest on the surface: letting go (target force at or below the release level)
+with an arm that cannot hold its own weight within its torque limits.
+
+The QP's usual order (force above motion) answers such a tick with f = 0 and the motion level
+missed: a point that lets the tool leave the surface, only for the arm to fall back onto it
+(contact chatter on every lift of a capped arm). The controller re-solves it with the motion level
+above the force level: the least normal force with which the arm holds its motion. These tests
+check that answer against an independent linear program (scipy's HiGHS): minimise f over the
+points that meet the motion level at some motion scale, within every hard row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import hqp_hybrid as hh
+
+#: A cap at which the Panda cannot hold itself at its home pose (its elbow needs about
+#: 21.6 N·m at rest there; 0.18 × 87 N·m is 15.7 N·m).
+CAP = 0.18
+
+
+def _setup(robots, cap: float, force: float, priorities: str = "strict"):
+    robot = robots["panda"]
+    q, v = robot.q_home.copy(), np.zeros(robot.nv)
+    pose = robot.tool_pose(q)
+    table = hh.Plane(point=pose.translation, normal=(0.0, 0.0, 1.0))
+    ctrl = hh.HybridController(
+        robot,
+        table,
+        hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1),
+        law="D",
+        task="pose",
+        priorities=priorities,
+        torque_limits=cap * robot.effort_limit,
+    )
+    target = hh.Target(position=pose.translation, rotation=pose.rotation, force=force)
+    wrench = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0])  # resting on the table: contact mode
+    return robot, ctrl, q, v, wrench, target
+
+
+def _least_force(qp) -> float:
+    """min f over {x : E x = e, A_motion x = b_motion, l ≤ C x ≤ u, lb ≤ x ≤ ub}: the least
+    normal force (f is the variable before the last, the motion scale) that meets the motion."""
+    motion = next(level for level in qp.levels if level.name == "motion")
+    n_var = motion.A.shape[1]
+    cost = np.zeros(n_var)
+    cost[n_var - 2] = 1.0
+    out = linprog(
+        cost,
+        A_ub=np.vstack((qp.C, -qp.C)),
+        b_ub=np.concatenate((qp.u, -qp.l)),
+        A_eq=np.vstack((qp.E, motion.A)),
+        b_eq=np.concatenate((qp.e, motion.b)),
+        bounds=list(zip(qp.lb, np.where(np.isinf(qp.ub), None, qp.ub), strict=True)),
+        method="highs",
+    )
+    assert out.status == 0, out.message
+    return float(out.fun)
+
+
+def test_letting_go_with_an_arm_that_cannot_hold_itself_rests_on_the_surface(robots) -> None:
+    robot, ctrl, q, v, wrench, target = _setup(robots, CAP, force=0.0)
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.mode == "contact" and cmd.status == "qp"
+    assert cmd.fault == "motion_level"  # reported on the tick it starts
+    assert "force" in cmd.degraded
+    problem = ctrl._qp_path.last_problem.qp
+    f_least = _least_force(problem)
+    assert f_least > 0.5  # the arm does need the table here: the case is not trivial
+    assert cmd.f_cmd == pytest.approx(f_least, rel=1e-6, abs=1e-6)
+    # the torque lies within the limits and meets the motion level (at some scale)
+    tol = 1e-6 * robot.effort_limit
+    assert np.all(cmd.tau <= CAP * robot.effort_limit + tol)
+    assert np.all(cmd.tau >= -CAP * robot.effort_limit - tol)
+    assert cmd.residuals["motion"] <= 1e-6 * (1.0 + np.linalg.norm(problem.levels[1].b))
+
+
+def test_pressing_keeps_the_force_above_the_motion(robots) -> None:
+    """With a force to hold (10 N, above the release level) the force level stays first: the QP
+    keeps f = f* and reports the motion it cannot carry, as before."""
+    _, ctrl, q, v, wrench, target = _setup(robots, CAP, force=10.0)
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.fault != "motion_level"
+    assert cmd.f_cmd == pytest.approx(cmd.f_star, abs=1e-9)
+
+
+def test_an_arm_that_holds_itself_lets_go(robots) -> None:
+    """Within the URDF's limits the arm holds itself: letting go is the QP's (here the closed
+    form's) f = 0, no fault."""
+    _, ctrl, q, v, wrench, target = _setup(robots, 1.0, force=0.0)
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.fault is None
+    assert cmd.f_cmd == pytest.approx(max(cmd.f_star, 0.0), abs=1e-9)
+
+
+def test_weighted_priorities_have_no_level_order_to_change(robots) -> None:
+    _, ctrl, q, v, wrench, target = _setup(robots, CAP, force=0.0, priorities="weighted")
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.fault != "motion_level"
