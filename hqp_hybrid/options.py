@@ -224,7 +224,9 @@ class SensingOptions:
         outlier_force: A reading whose force differs from the filtered estimate by more than
             this (N) is not believed (flag ``"wrench_outlier"``): the estimate is held.
         outlier_ticks: At most this many consecutive readings are rejected; the next one is
-            believed (a real step of the force, an impact) and the filter restarts there.
+            believed (a real step of the force) and the filter restarts there. In free mode
+            within ``free_distance`` of the modelled surface a jump is believed at once (the
+            touchdown's impact).
         stale_ticks: In contact, this many identical readings in a row mean the stream is stale
             (flag ``"wrench_stale"``): the estimate is held. In free space, and for a reading
             of exactly 0, a live reading may repeat exactly, so staleness is not tested there.

@@ -11,7 +11,8 @@ on the tool) into an estimate, in this order:
    command);
 3. **outlier**: a force farther than ``outlier_force`` from the estimate is not believed for up
    to ``outlier_ticks`` ticks (the estimate is held); the next one is believed and the filter
-   restarts on it (a real step, an impact);
+   restarts on it (a real step). In free mode within ``free_distance`` of the modelled surface,
+   where a touchdown is possible, such a jump is the impact and is believed at once;
 4. **bias**: in free mode, while the surface model says contact is impossible (φ(x) >
    ``free_distance``), the low-passed reading is learned as the sensor's offset, with time
    constant ``bias_time``, and its spread as the noise level
@@ -182,7 +183,11 @@ class WrenchConditioner:
             return self._restart(wrench)
         d = wrench[:3] - self._smoothed[:3]
         jump = math.sqrt(float(d @ d))
-        if jump > opts.outlier_force and self._rejected < opts.outlier_ticks:
+        # in free mode where the surface model allows contact, a jump is the touchdown's impact:
+        # believed at once (held as an outlier, the controller would go on pushing for
+        # outlier_ticks ticks into a surface it does not see)
+        impact = not in_contact and distance <= opts.free_distance
+        if jump > opts.outlier_force and not impact and self._rejected < opts.outlier_ticks:
             self._rejected += 1
             held = self._hold(None, "wrench_outlier")
             return held

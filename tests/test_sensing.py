@@ -100,6 +100,26 @@ def test_an_outlier_is_not_believed_for_a_few_ticks(panda):
     assert good_flags(ctrl.step(q, v, spike + 1e-3, target))
 
 
+@pytest.mark.parametrize("below", [0.0, 0.02])
+def test_an_impact_where_a_touchdown_is_possible_is_believed_at_once(panda, below):
+    """In free mode a 40 N jump with the table at the tool (within ``free_distance``) is the
+    touchdown's impact: believed on its first tick, contact mode at once. With the table 2 cm
+    below, contact is impossible per the model: the same jump is an outlier."""
+    x = panda.tool_pose(panda.q_home).translation
+    surface = hh.Plane(point=x - np.array([0.0, 0.0, below]), normal=(0, 0, 1))
+    ctrl = controller(panda, surface)
+    q, v, _, target = tick(panda, x, force=10.0)
+    for k in range(5):  # free, a live sensor near zero
+        cmd = ctrl.step(q, v, np.array([0.0, 0.0, 1e-4 * k, 0, 0, 0]), target)
+        assert cmd.mode == "free" and good_flags(cmd)
+    cmd = ctrl.step(q, v, np.array([0.0, 0.0, 40.0, 0, 0, 0]), target)
+    if below == 0.0:
+        assert good_flags(cmd) and cmd.f_n == pytest.approx(40.0) and cmd.mode == "contact"
+    else:
+        assert "wrench_outlier" in cmd.flags and cmd.mode == "free"
+        assert cmd.f_n == pytest.approx(0.0, abs=1e-3)
+
+
 def test_identical_readings_in_contact_are_a_stale_stream(panda):
     surface, x = table_at_tool(panda)
     ctrl = controller(panda, surface, sensing=hh.SensingOptions(stale_ticks=3))
