@@ -85,6 +85,7 @@ def run_scenario(scenario, out: dict) -> dict:
         "mode_switches": m.mode_switches,
         "min_scale": m.min_scale,
         "slide_time": m.slide_time,
+        "path_rms_mm": m.path_rms_mm,
         "completed": m.completed,
         "degraded_ticks": m.degraded_ticks,
         "slide_ticks": int(slide.sum()),
@@ -120,8 +121,8 @@ def tables(rows: list[dict]) -> str:
     for r in rows:
         cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
     head = (
-        "| robot | cap | Hz | point | clipped: F RMS / max f_n / tang. / sw | QP | QP, time scaled "
-        "(min s, slide s) | verdict | verdict, time scaled |\n"
+        "| robot | cap | Hz | point | clipped: F RMS / max f_n / tang. (path) / sw | QP "
+        "| QP, time scaled (min s, slide s) | verdict | verdict, time scaled |\n"
         "|---|---|---|---|---|---|---|---|---|\n"
     )
 
@@ -130,9 +131,11 @@ def tables(rows: list[dict]) -> str:
             return "-"
         if "error" in r:
             return "n/a"
+        path = r.get("path_rms_mm")
+        path_text = "" if path is None else f" ({path:.2f})"
         return (
-            f"{r['force_rms']:.3f} N / {r['max_fn']:.1f} N / {r['tangential_rms_mm']:.2f} mm / "
-            f"{r['mode_switches']}"
+            f"{r['force_rms']:.3f} N / {r['max_fn']:.1f} N / {r['tangential_rms_mm']:.2f}"
+            f"{path_text} mm / {r['mode_switches']}"
         )
 
     lines = []

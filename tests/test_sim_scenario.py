@@ -244,3 +244,22 @@ def test_posture_offset_moves_the_controllers_posture_target() -> None:
         run(Scenario(robot="panda", posture_offset=np.zeros(3), **short), factory, progress=False)
     with pytest.raises(ValueError, match="touchdown_speed"):
         Scenario(touchdown_speed=0.0)
+
+
+def test_path_distance_is_the_distance_to_the_circle() -> None:
+    """The tangential distance to a 5 cm circle's polyline against the analytical one,
+    | ‖p − c‖ − r |, for points on, inside and outside it, at random heights above its plane
+    (left out, as the normal component)."""
+    from hqp_hybrid.sim.log import path_distance
+
+    rng = np.random.default_rng(3)
+    r, c = 0.05, np.array([0.3, 0.1, 0.2])
+    theta = np.linspace(0.0, 2 * np.pi, 4001)
+    path = c + r * np.stack((np.cos(theta), np.sin(theta), np.zeros_like(theta)), axis=1)
+    radius = rng.uniform(0.0, 0.1, 500)
+    phi = rng.uniform(0.0, 2 * np.pi, 500)
+    height = rng.uniform(-0.01, 0.01, 500)
+    points = c + np.stack((radius * np.cos(phi), radius * np.sin(phi), height), axis=1)
+    normals = np.tile([0.0, 0.0, 1.0], (500, 1))
+    exact = np.abs(radius - r)
+    assert np.abs(path_distance(points, path, normals) - exact).max() < 1e-7  # chords: 8e-8 m

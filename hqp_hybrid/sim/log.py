@@ -39,6 +39,8 @@ class Metrics:
         min_scale: The smallest motion scale ``cmd.scale`` while sliding (1: never slowed).
         slide_time: Duration of the sliding phase (s): the path's nominal duration, or longer
             when ``Scenario.time_scaling`` let the limits slow it.
+        path_rms_mm: RMS while sliding of the tool centre's tangential distance to the path
+            (mm), whatever the time (:func:`path_distance`); NaN without a path.
         aborted: Why the run stopped early, or None.
     """
 
@@ -64,6 +66,7 @@ class Metrics:
     aborted: str | None
     min_scale: float = 1.0
     slide_time: float = float("nan")
+    path_rms_mm: float = float("nan")
     flags: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -101,7 +104,8 @@ class RunLog:
     Arrays: ``t`` (s), ``phase`` (index into :data:`PHASES`), ``q``, ``v``, ``tau`` (T×nv),
     ``wrench`` (measured F_c, T×6), ``f_n`` (ν·F_c, N), ``f_d`` (N), ``x``, ``x_d`` (T×3, m),
     ``e_t`` (tangential error norm, m), ``e_n`` (tool-centre φ, m), ``contact`` (mode is
-    ``"contact"``), ``ctrl_us``; lists ``active``, ``degraded``, ``fault``, ``flags`` per tick.
+    ``"contact"``), ``ctrl_us``; lists ``active``, ``degraded``, ``fault``, ``flags`` per tick;
+    ``path`` (P×3, m): the sliding path's points, densely sampled (a polyline), or None.
     ``wrench`` and ``f_n`` are the simulator's reading (the true contact force unless the
     simulator's own noise or bias is on), not what ``Scenario.disturbances`` gave the
     controller.
@@ -132,6 +136,7 @@ class RunLog:
     aborted: str | None = None
     completed: bool = False
     scale: np.ndarray | None = None
+    path: np.ndarray | None = None
     _metrics: Metrics | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -180,6 +185,34 @@ def _max(values: np.ndarray) -> float:
     return float(np.max(np.abs(values))) if values.size else float("nan")
 
 
+def path_distance(
+    points: np.ndarray, path: np.ndarray, normals: np.ndarray, chunk: int = 256
+) -> np.ndarray:
+    """Tangential distance (m) of each of ``points`` (K×3) to the polyline ``path`` (P×3,
+    P ≥ 2): to the nearest point of its segments, whatever the time, with the gap's component
+    along the point's surface normal (``normals``, K×3, unit) left out, as in the tangential
+    error. The geometry of tracking: the tangential error is the distance to the clock's point."""
+    a, d = path[:-1], np.diff(path, axis=0)  # segments a + u d, u ∈ [0, 1]
+    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    out = np.empty(len(points))
+    for i in range(0, len(points), chunk):  # K×(P−1) at a time in bounded memory
+        rel = points[i : i + chunk, None, :] - a[None]
+        u = np.clip(np.einsum("kij,ij->ki", rel, d) / dd, 0.0, 1.0)
+        gap = rel - u[..., None] * d[None]
+        nu = normals[i : i + chunk, None, :]
+        gap -= np.einsum("kij,kij->ki", gap, np.broadcast_to(nu, gap.shape))[..., None] * nu
+        out[i : i + chunk] = np.sqrt(np.einsum("kij,kij->ki", gap, gap).min(axis=1))
+    return out
+
+
+def _path_rms_mm(log: RunLog, slide: np.ndarray) -> float:
+    if log.path is None or not slide.any():
+        return float("nan")
+    x = log.x[slide]
+    normals = np.array([log.scenario.surface.normal(p) for p in x])
+    return 1e3 * _rms(path_distance(x, log.path, normals))
+
+
 def _metrics(log: RunLog) -> Metrics:
     slide = log.mask("slide")
     ferr = (log.f_n - log.f_d)[slide]
@@ -211,6 +244,7 @@ def _metrics(log: RunLog) -> Metrics:
         aborted=log.aborted,
         min_scale=float(log.scale[slide].min()) if log.scale is not None and slide.any() else 1.0,
         slide_time=float(np.ptp(log.t[slide]) + (log.t[1] - log.t[0])) if slide.sum() > 1 else 0.0,
+        path_rms_mm=_path_rms_mm(log, slide),
         flags=_first_flags(log),
     )
 

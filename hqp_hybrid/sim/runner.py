@@ -295,6 +295,10 @@ def run(
     bar.close()
 
     arrays = {key: value[:k].copy() for key, value in buf.items()}
+    # the path as a polyline, 0.5 ms apart at its nominal timing (0.16 mm at the 1 Hz wipe's
+    # 0.31 m/s; a chord of a 5 cm circle that long lies within 1e-7 m of it)
+    samples = int(np.ceil(traj.duration / 5e-4)) + 1
+    path = np.array([traj.position(t) for t in np.linspace(0.0, traj.duration, samples)])
     limits = scenario.controller.torque_limits
     limits = robot.effort_limit if limits is None else limits
     return RunLog(
@@ -308,5 +312,6 @@ def run(
         touchdown_time=touchdown,
         aborted=aborted,
         completed=completed,
+        path=path,
         **arrays,
     )
