@@ -4,11 +4,17 @@
 :class:`TickProblem`: the hierarchical QP for the solver, plus everything needed to decode its
 solution (τ, the normal force, the point a torque corresponds to, level residuals and which
 levels fell short). Nothing is called again with the state after the build.
+
+The problem's arrays are the formulation's own (:class:`ModeArrays`, one set per contact mode,
+allocated in its constructor): each build fills them in place, so a :class:`TickProblem` holds
+its tick's numbers until the next build in the same mode (the controller builds one per mode
+and tick, and reads it within that tick).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +23,7 @@ from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities, Weighted
 from hqp_hybrid.qp import Level, Problem
+from hqp_hybrid.qp.problem import RowName
 from hqp_hybrid.qp.unconstrained import satisfies
 from hqp_hybrid.state import RobotState
 
@@ -157,8 +164,20 @@ class Formulation(ABC):
         else:
             self.weights = dict.fromkeys(self.order, 1.0)
         self.qdd_limits = qdd_limits
-        self._no_rows = np.zeros((0, n))  # "no rows" stand-ins, shared by every tick
-        self._no_limits = np.zeros(0)
+        self._free_basis = np.eye(m)  # T in free mode (S_p = I)
+        self._basis_key: bytes | None = None  # the normal of the last contact basis
+        self._basis = self._free_basis
+
+    def tangent_basis(self, ref: Reference) -> np.ndarray:
+        """:attr:`~hqp_hybrid.laws.Reference.T` of ``ref``, made again only when the normal
+        changed since the last contact tick (a plane's never does)."""
+        if ref.normal is None:
+            return self._free_basis
+        key = ref.normal.tobytes()  # the normal's exact bits: the same T, or a new one
+        if key != self._basis_key:
+            self._basis = ref.T
+            self._basis_key = key
+        return self._basis
 
     @abstractmethod
     def dims(self, contact: bool) -> Dims:
@@ -185,3 +204,74 @@ class Formulation(ABC):
     def level_rows(self, rows: dict[str, int]) -> dict[str, int]:
         """Row counts of the non-empty levels, in priority order."""
         return {name: rows[name] for name in self.order if rows.get(name, 0) > 0}
+
+
+class ModeArrays:
+    """The arrays of one contact mode's problem, allocated once and filled in place each tick.
+
+    Zeros (the bounds ∓inf) until a build writes them; entries no build writes keep the values
+    the formulation's constructor gave them (e.g. the zero columns of f and s in a level on q̈).
+
+    Args:
+        formulation: Its level order, weights and backoffs.
+        dims: The mode's sizes (:meth:`Formulation.dims`).
+        C: The hard rows' matrix to use (for levels that are views of its rows); None: zeros.
+        views: Level matrices to use instead of new ones (by level name).
+
+    Attributes:
+        A, b: Each level's matrix and target, by name.
+        E, e: Hard equalities.
+        C, l, u: Hard inequalities.
+        lb, ub: Variable bounds.
+        levels: The :class:`~hqp_hybrid.qp.problem.Level` objects of these arrays, in priority
+            order.
+        names: Their names.
+    """
+
+    def __init__(
+        self,
+        formulation: Formulation,
+        dims: Dims,
+        C: np.ndarray | None = None,
+        views: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        n_var = dims.n_var
+        self.A = {name: np.zeros((r, n_var)) for name, r in dims.level_rows.items()}
+        self.A.update(views or {})
+        self.b = {name: np.zeros(r) for name, r in dims.level_rows.items()}
+        self.E = np.zeros((dims.n_eq, n_var))
+        self.e = np.zeros(dims.n_eq)
+        self.C = np.zeros((dims.n_ineq, n_var)) if C is None else C
+        self.l = np.zeros(dims.n_ineq)
+        self.u = np.zeros(dims.n_ineq)
+        self.lb = np.full(n_var, -np.inf)
+        self.ub = np.full(n_var, np.inf)
+        self.levels = formulation.ordered({name: (self.A[name], self.b[name]) for name in self.A})
+        self.names = tuple(level.name for level in self.levels)
+        self._bounds: Bounds | None = None
+        self._problem: Problem | None = None
+
+    def problem(
+        self,
+        bounds: Bounds,
+        names: Callable[[Bounds], tuple[Sequence[RowName], Sequence[RowName]]],
+    ) -> Problem:
+        """The :class:`~hqp_hybrid.qp.problem.Problem` of these arrays with the row names that
+        ``names(bounds)`` gives (inequalities, bounds); made again only when ``bounds`` is
+        another object than last time (static limits share one)."""
+        if bounds is not self._bounds or self._problem is None:
+            ineq_names, bound_names = names(bounds)
+            self._problem = Problem(
+                levels=self.levels,
+                E=self.E,
+                e=self.e,
+                C=self.C,
+                l=self.l,
+                u=self.u,
+                lb=self.lb,
+                ub=self.ub,
+                ineq_names=ineq_names,
+                bound_names=bound_names,
+            )
+            self._bounds = bounds
+        return self._problem

@@ -26,6 +26,7 @@ from hqp_hybrid.formulation.base import (
     SCALE_BACKOFF,
     Dims,
     Formulation,
+    ModeArrays,
     TickProblem,
     column_norm,
 )
@@ -39,7 +40,7 @@ class DTick(TickProblem):
     """QP-D's problem of one tick: x = (q̈, f, s) in contact, (q̈, s) in free mode;
     τ(x) = C x + τ_b."""
 
-    __slots__ = ("_nu", "_state", "_tau_b", "contact", "qp", "scale_unit")
+    __slots__ = ("_names", "_nu", "_state", "_tau_b", "contact", "qp", "scale_unit")
 
     def __init__(
         self,
@@ -48,6 +49,7 @@ class DTick(TickProblem):
         tau_b: np.ndarray,
         nu: np.ndarray | None,
         unit: float,
+        names: tuple[str, ...] | None = None,
     ) -> None:
         self.qp = qp
         self.contact = nu is not None
@@ -55,12 +57,18 @@ class DTick(TickProblem):
         self._tau_b = tau_b
         self._nu = nu
         self.scale_unit = unit
+        self._names = names
 
     def torque_of(self, x: np.ndarray) -> np.ndarray:
-        return self.qp.C @ x + self._tau_b  # C = [M, −Jᵀν] in contact, M in free mode
+        tau = self.qp.C @ x  # C = [M, −Jᵀν] in contact, M in free mode
+        tau += self._tau_b
+        return tau
 
     def force_of(self, x: np.ndarray) -> float:
         return float(x[-2]) if self.contact else 0.0
+
+    def level_names(self) -> tuple[str, ...]:
+        return super().level_names() if self._names is None else self._names
 
     def x_of(self, tau: np.ndarray) -> np.ndarray:
         """(q̈, f, σ) that ``tau`` produces against the rigid surface of the model: the dynamics and
@@ -84,16 +92,18 @@ class QPD(Formulation):
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
         self._no_names = [("", "")] * n
-        self._force_row = np.zeros((1, n + 2))
-        self._force_row[0, n] = 1.0
-        self._force_row.flags.writeable = False
-        self._scale_rows = {}
-        for n_var in (n + 1, n + 2):
-            row = np.zeros((1, n_var))
-            row[0, -1] = 1.0
-            row.flags.writeable = False
-            self._scale_rows[n_var] = row
-        self._no_eq = np.zeros((0, n + 1))
+        self._modes: dict[bool, ModeArrays] = {}
+        for contact in (False, True):
+            arrays = ModeArrays(self, self.dims(contact))
+            arrays.A["scale"][0, -1] = 1.0  # s = 1 (as σ = c s: σ = c)
+            arrays.lb[-1] = 0.0
+            if contact:
+                arrays.A["force"][0, n] = 1.0  # f = f*
+                arrays.lb[n] = 0.0
+            for const in (arrays.A["scale"], arrays.A.get("force")):
+                if const is not None:
+                    const.flags.writeable = False
+            self._modes[contact] = arrays
 
     def dims(self, contact: bool) -> Dims:
         rows = {
@@ -108,81 +118,60 @@ class QPD(Formulation):
     def build(self, state: RobotState, ref: Reference, bounds: Bounds) -> DTick:
         n = self.n
         contact = ref.normal is not None
-        n_var = n + (2 if contact else 1)  # (q̈, [f], s)
+        arrays = self._modes[contact]
+        A, b = arrays.A, arrays.b
         J, M = state.J, state.M
         L_t = state.M_chol  # upper U with M = Uᵀ U, i.e. L_Mᵀ
         if L_t is None:
             raise np.linalg.LinAlgError("M(q) is not positive definite")
         qdd0 = ref.posture
-        levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-
-        def pad(a: np.ndarray) -> np.ndarray:
-            """a with zero columns for f and s."""
-            out = np.zeros((a.shape[0], n_var))
-            out[:, :n] = a
-            return out
-
-        Tt = ref.T.T
-        motion = pad(Tt @ J)
+        Tt = self.tangent_basis(ref).T
+        motion = A["motion"]  # (q̈, [f], s): the f column stays 0
+        motion[:, :n] = Tt @ J
         # Tᵀ (J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0, a_d = −K_d ẋ: s scales all but the damping
         column = Tt @ (ref.a_p - ref.damping)
         unit = column_norm(column)
-        motion[:, -1] = column / -unit
-        levels["motion"] = (motion, Tt @ (ref.damping - state.dJv))
-        levels["scale"] = (self._scale_rows[n_var], np.array([unit]))
+        np.divide(column, -unit, out=motion[:, -1])
+        b["motion"][:] = Tt @ (ref.damping - state.dJv)
+        b["scale"][0] = unit
+        posture = A["posture"]  # the f and s columns stay 0
         if self.weighted:
             JMi = J @ state.M_inv
             Lam_JMi = np.linalg.solve(JMi @ J.T, JMi)  # Λ J M⁻¹ = J̄ᵀ
             P = L_t - (L_t @ Lam_JMi.T) @ J  # L_Mᵀ N̄, N̄ = I − J̄ J
-            levels["posture"] = (pad(P), P @ qdd0)
+            posture[:, :n] = P
+            b["posture"][:] = P @ qdd0
         else:
-            levels["posture"] = (pad(L_t), L_t @ qdd0)
+            posture[:, :n] = L_t
+            b["posture"][:] = L_t @ qdd0
         tau_b = state.h - J.T @ ref.compensation
-        C = np.zeros((n, n_var))
+        C = arrays.C
         C[:, :n] = M
+        ub = arrays.ub
         if contact:
-            levels["force"] = (self._force_row, np.array([ref.f_star]))
-            E = np.zeros((1, n_var))
-            E[0, :n] = ref.nu @ J
-            e = np.array([-ref.nu @ state.dJv])
+            b["force"][0] = ref.f_star
+            arrays.E[0, :n] = ref.nu @ J
+            arrays.e[0] = -ref.nu @ state.dJv
             C[:, n] = -(J.T @ ref.nu)
-        else:
-            E = self._no_eq
-            e = self._no_limits
-        lb = np.full(n_var, -np.inf)
-        ub = np.full(n_var, np.inf)
-        if self.qdd_limits:
-            lb[:n] = bounds.qdd_lo
-            ub[:n] = bounds.qdd_hi
-        if contact:
-            lb[n] = 0.0
             ub[n] = np.inf if bounds.max_force is None else bounds.max_force
-        lb[-1], ub[-1] = 0.0, unit
-        qp = Problem(
-            levels=self.ordered(levels),
-            E=E,
-            e=e,
-            C=C,
-            l=bounds.tau_lo - tau_b,
-            u=bounds.tau_hi - tau_b,
-            lb=lb,
-            ub=ub,
-            ineq_names=bounds.tau_pairs,
-            bound_names=self._bound_names(bounds, contact),
-        )
-        return DTick(qp, state, tau_b, ref.nu if contact else None, unit)
+        if self.qdd_limits:
+            arrays.lb[:n] = bounds.qdd_lo
+            ub[:n] = bounds.qdd_hi
+        ub[-1] = unit
+        np.subtract(bounds.tau_lo, tau_b, out=arrays.l)
+        np.subtract(bounds.tau_hi, tau_b, out=arrays.u)
+        qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
+        return DTick(qp, state, tau_b, ref.nu if contact else None, unit, arrays.names)
 
-    def _bound_names(self, bounds: Bounds, contact: bool) -> list[tuple[str, str]]:
-        names = (
-            list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
-            if self.qdd_limits
-            else self._no_names
-        )
-        return (
-            [*names, ("f_n>=0", "f_max"), ("s_min", "")]
-            if contact
-            else [
-                *names,
-                ("s_min", ""),
-            ]
-        )
+    def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in free mode: the torque rows, then the bounds of q̈ and s."""
+        return bounds.tau_pairs, [*self._qdd_names(bounds), ("s_min", "")]
+
+    def _names_contact(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in contact: the torque rows, then the bounds of q̈, f and s."""
+        return bounds.tau_pairs, [*self._qdd_names(bounds), ("f_n>=0", "f_max"), ("s_min", "")]
+
+    def _qdd_names(self, bounds: Bounds) -> list[tuple[str, str]]:
+        if not self.qdd_limits:
+            return self._no_names
+        return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from hqp_hybrid.bounds import Bounds
-from hqp_hybrid.formulation.base import Dims, Formulation, TickProblem, column_norm
+from hqp_hybrid.formulation.base import Dims, Formulation, ModeArrays, TickProblem, column_norm
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities
 from hqp_hybrid.qp import Problem
@@ -33,20 +33,31 @@ from hqp_hybrid.state import RobotState
 class KTick(TickProblem):
     """QP-K's problem of one tick: x = τ; the normal force −νᵀ W (τ − h)."""
 
-    __slots__ = ("_a_n", "_nu_Wh", "contact", "qp", "scale_unit")
+    __slots__ = ("_a_n", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
 
-    def __init__(self, qp: Problem, a_n: np.ndarray | None, nu_Wh: float, unit: float) -> None:
+    def __init__(
+        self,
+        qp: Problem,
+        a_n: np.ndarray | None,
+        nu_Wh: float,
+        unit: float,
+        names: tuple[str, ...] | None = None,
+    ) -> None:
         self.qp = qp
         self.contact = a_n is not None
         self._a_n = a_n
         self._nu_Wh = nu_Wh
         self.scale_unit = unit
+        self._names = names
 
     def torque_of(self, x: np.ndarray) -> np.ndarray:
         return x[:-1].copy()
 
     def force_of(self, x: np.ndarray) -> float:
         return 0.0 if self._a_n is None else float(self._nu_Wh - self._a_n[0] @ x)
+
+    def level_names(self) -> tuple[str, ...]:
+        return super().level_names() if self._names is None else self._names
 
     def x_of(self, tau: np.ndarray) -> np.ndarray:
         return np.append(tau, self.scale_unit)
@@ -62,12 +73,18 @@ class QPK(Formulation):
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
         self._eye = np.eye(n)
-        self._no_rows = np.zeros((0, n + 1))
-        self._scale_row = np.zeros((1, n + 1))
-        self._scale_row[0, n] = 1.0
-        self._scale_row.flags.writeable = False
-        self._s_lo = np.zeros(1)
         self._s_names = [("s_min", "")]
+        self._modes: dict[bool, ModeArrays] = {}
+        for contact in (False, True):
+            dims = self.dims(contact)
+            # the hard rows: the contact row (also the force level's matrix), then q̈'s
+            C = np.zeros((dims.n_ineq, n + 1))
+            views = {"force": C[:1]} if contact else None
+            arrays = ModeArrays(self, dims, C=C, views=views)
+            arrays.A["scale"][0, n] = 1.0
+            arrays.A["scale"].flags.writeable = False
+            arrays.lb[n] = 0.0
+            self._modes[contact] = arrays
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
@@ -82,59 +99,52 @@ class QPK(Formulation):
         _, W, info = lapack.dposv(J @ J.T, J)  # W = (J Jᵀ)⁻¹ J by a Cholesky solve
         if info != 0:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
+        contact = ref.normal is not None
+        arrays = self._modes[contact]
+        A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
         Wh = W @ state.h
-        levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        rows_c: list[np.ndarray] = []
-        lo: list[float | np.ndarray] = []
-        hi: list[float | np.ndarray] = []
-        names: list[tuple[str, str]] = []
         a_n, nu_Wh = None, 0.0
-        if ref.normal is not None:
-            a_n = np.zeros((1, n + 1))
+        if contact:
+            a_n = A["force"]  # = C[:1], the contact row
             a_n[0, :n] = ref.nu @ W
             nu_Wh = float(ref.nu @ Wh)
-            levels["force"] = (a_n, np.array([nu_Wh - ref.f_star]))
-            rows_c.append(a_n)
-            lo.append(nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force))
-            hi.append(nu_Wh)
-            names.append(("f_max", "f_n>=0"))  # νᵀWτ low: pushing hard; high: pulling
-        Tt = ref.T.T
-        motion = np.empty((Tt.shape[0], n + 1))
+            b["force"][0] = nu_Wh - ref.f_star
+            l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
+            u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
+        Tt = self.tangent_basis(ref).T
+        motion = A["motion"]
         motion[:, :n] = Tt @ W
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
         column = Tt @ (ref.w_p - ref.damping)
         unit = column_norm(column)
-        motion[:, n] = column / -unit
-        levels["motion"] = (motion, Tt @ (Wh + ref.damping - ref.compensation))
-        levels["scale"] = (self._scale_row, np.array([unit]))
+        np.divide(column, -unit, out=motion[:, n])
+        b["motion"][:] = Tt @ (Wh + ref.damping - ref.compensation)
+        b["scale"][0] = unit
         if n > self.m:
-            N_K = np.zeros((n, n + 1))
+            N_K = A["posture"]
             N_K[:, :n] = self._eye - J.T @ W  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
-            levels["posture"] = (N_K, N_K[:, :n] @ (state.h + ref.posture))
+            b["posture"][:] = N_K[:, :n] @ (state.h + ref.posture)
         if self.qdd_limits:
             offset = state.M_inv @ (state.h - J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
-            rows = np.zeros((n, n + 1))
-            rows[:, :n] = state.M_inv
-            rows_c.append(rows)
-            lo.append(bounds.qdd_lo + offset)
-            hi.append(bounds.qdd_hi + offset)
-            names.extend(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
-        if not rows_c:
-            C, c_lo, c_hi = self._no_rows, self._no_limits, self._no_limits
-        elif len(rows_c) == 1 and not self.qdd_limits:  # the contact row alone
-            C, c_lo, c_hi = rows_c[0], np.array(lo), np.array(hi)
-        else:
-            C, c_lo, c_hi = np.vstack(rows_c), np.hstack(lo), np.hstack(hi)
-        qp = Problem(
-            levels=self.ordered(levels),
-            E=self._no_rows,
-            e=self._no_limits,
-            C=C,
-            l=c_lo,
-            u=c_hi,
-            lb=np.concatenate((bounds.tau_lo, self._s_lo)),
-            ub=np.concatenate((bounds.tau_hi, (unit,))),
-            ineq_names=names,
-            bound_names=bounds.tau_pairs + self._s_names,
-        )
-        return KTick(qp, a_n, nu_Wh, unit)
+            k = 1 if contact else 0
+            C[k:, :n] = state.M_inv
+            np.add(bounds.qdd_lo, offset, out=l[k:])
+            np.add(bounds.qdd_hi, offset, out=u[k:])
+        arrays.lb[:n] = bounds.tau_lo
+        arrays.ub[:n] = bounds.tau_hi
+        arrays.ub[n] = unit
+        qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
+        return KTick(qp, a_n, nu_Wh, unit, arrays.names)
+
+    def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in free mode: the q̈ rows, then the bounds of τ and s."""
+        return self._qdd_names(bounds), bounds.tau_pairs + self._s_names
+
+    def _names_contact(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in contact: the contact row and the q̈ rows, then the bounds of τ and s."""
+        return [("f_max", "f_n>=0"), *self._qdd_names(bounds)], bounds.tau_pairs + self._s_names
+
+    def _qdd_names(self, bounds: Bounds) -> list[tuple[str, str]]:
+        if not self.qdd_limits:
+            return []
+        return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))

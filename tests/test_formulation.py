@@ -1,0 +1,86 @@
+"""The formulations fill their problem arrays in place each tick: a build must write every number
+its problem depends on, whatever the formulation built before (another state, the other contact
+mode, other bounds). Checked against a new formulation building the same tick once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import hqp_hybrid as hh
+from hqp_hybrid.bounds import BoundsBuilder
+from hqp_hybrid.formulation import FORMULATIONS
+from hqp_hybrid.laws import make_reference
+from hqp_hybrid.limits import ForceLimit, JointLimits, TorqueLimit, TorqueRateLimit
+from hqp_hybrid.state import StateComputer
+
+
+@pytest.fixture(scope="module")
+def panda(robots):
+    return robots["panda"]
+
+
+GAINS = hh.Gains(kp=400, kd=40, kf=1.0, dn=20, kr=100, kw=15, kq=10, dq=2, ct=0.5)
+
+
+def tick_inputs(robot, rng, contact, bounds):
+    """State, reference and bounds of a random tick near home (pose task)."""
+    q = robot.q_home + rng.normal(scale=0.2, size=robot.nq)
+    v = rng.normal(scale=0.3, size=robot.nv)
+    state = StateComputer(robot, 6).compute(q, v)
+    normal = None
+    if contact:
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+    target = hh.Target(
+        position=state.position + rng.normal(scale=0.01, size=3),
+        rotation=pin.exp3(rng.normal(scale=0.05, size=3)) @ state.rotation,
+        force=8.0,
+    )
+    wrench = rng.normal(scale=2.0, size=6)
+    f_n = 0.0 if normal is None else float(normal @ wrench[:3])
+    ref = make_reference(
+        state, target, GAINS, normal, wrench, f_n, robot.q_home, target_rotation=target.rotation
+    )
+    return state, ref, bounds(state, rng.normal(scale=5.0, size=robot.nv))
+
+
+def arrays(problem):
+    """Every array and name of a hierarchical problem, as plain values."""
+    qp = problem.qp
+    levels = [(lv.name, lv.A.copy(), lv.b.copy(), lv.weight, lv.backoff) for lv in qp.levels]
+    hard = [np.asarray(a).copy() for a in (qp.E, qp.e, qp.C, qp.l, qp.u, qp.lb, qp.ub)]
+    return levels, hard, list(qp.ineq_names), list(qp.bound_names), problem.scale_unit
+
+
+def assert_same(got, want):
+    (levels, hard, ineq, bound, unit), (levels_w, hard_w, ineq_w, bound_w, unit_w) = got, want
+    assert [lv[0] for lv in levels] == [lv[0] for lv in levels_w]
+    for lv, lw in zip(levels, levels_w, strict=True):
+        assert np.array_equal(lv[1], lw[1]) and np.array_equal(lv[2], lw[2]), lv[0]
+        assert lv[3:] == lw[3:]
+    for a, w in zip(hard, hard_w, strict=True):
+        assert a.shape == w.shape and np.array_equal(a, w)
+    assert (ineq, bound, unit) == (ineq_w, bound_w, unit_w)
+
+
+@pytest.mark.parametrize("priorities", [hh.Strict(), hh.Weighted()])
+@pytest.mark.parametrize("joint_limits", [False, True])
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_a_build_does_not_depend_on_the_builds_before_it(panda, law, joint_limits, priorities):
+    limits = [TorqueLimit(0.5 * panda.effort_limit), TorqueRateLimit(500.0), ForceLimit(40.0)]
+    if joint_limits:
+        limits.append(JointLimits())
+    bounds = BoundsBuilder(panda, limits, 1e-3)
+    make = FORMULATIONS[law]
+    reused = make(panda.nv, 6, priorities, joint_limits)
+    rng = np.random.default_rng(3)
+    for contact in (True, False, False, True, True, False):
+        tick = tick_inputs(panda, rng, contact, bounds)
+        problem = reused.build(*tick)
+        got = arrays(problem)
+        assert_same(got, arrays(make(panda.nv, 6, priorities, joint_limits).build(*tick)))
+        # a build in the other mode leaves this tick's problem as it was
+        reused.build(*tick_inputs(panda, rng, not contact, bounds))
+        assert_same(arrays(problem), got)
