@@ -358,18 +358,19 @@ def band_of(k: int, A: FloatArray, b: FloatArray, backoff: float, hard: HardRows
     Raises:
         ValueError: A is not one row a e_jᵀ with a > 0, or x_j has no finite lower bound.
     """
-    nonzero = np.flatnonzero(A[0]) if A.shape[0] == 1 else ()
-    if len(nonzero) != 1 or not A[0, nonzero[0]] > 0.0:
+    row_a = A[0].tolist() if A.shape[0] == 1 else []
+    nonzero = [i for i, a in enumerate(row_a) if a != 0.0]  # (NaN counts as nonzero)
+    if len(nonzero) != 1 or not row_a[nonzero[0]] > 0.0:
         raise ValueError(
             f"levels[{k}] has a backoff: it must be one row a e_j^T with a > 0 (one variable)"
         )
-    j = int(nonzero[0])
+    j = nonzero[0]
     row = hard.G0.shape[0] - A.shape[1] + j
     if not math.isfinite(float(hard.lo0[row])):
         raise ValueError(
             f"levels[{k}] has a backoff: its variable x[{j}] needs a finite lower bound"
         )
-    return Band(k, j, row, float(b[0]) / float(A[0, j]), backoff)
+    return Band(k, j, row, float(b[0]) / row_a[j], backoff)
 
 
 def _regulariser(

@@ -25,6 +25,19 @@ import numpy as np
 
 from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
 
+_F64 = np.dtype(np.float64)
+_SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
+_ALL, _LE = np.logical_and.reduce, np.less_equal
+
+
+_ISFINITE = np.isfinite
+
+
+def finite(arr: FloatArray) -> bool:
+    """Every entry of ``arr`` is finite (an entrywise test: no sum that could overflow or
+    warn)."""
+    return bool(_ALL(_ISFINITE(arr), None))
+
 
 class HardRows:
     """Every hard inequality as one stack ``lo0 ≤ G0 x ≤ hi0`` with ``G0 = [C; I]``.
@@ -54,6 +67,16 @@ class HardRows:
         v = np.dot(self.G0, x)
         return not bool((np.maximum(self.lo0 - v, v - self.hi0) > tol * (1.0 + np.abs(v))).any())
 
+    def within(self, x: FloatArray) -> FloatArray | None:
+        """G0 x when x is finite and meets every row exactly (lo0 ≤ G0 x ≤ hi0, no tolerance:
+        a point beyond a limit by rounding is not within), else None."""
+        if not finite(x):
+            return None
+        v = np.dot(self.G0, x)
+        if _ALL(_LE(self.lo0, v)) and _ALL(_LE(v, self.hi0)):
+            return v
+        return None
+
 
 def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
     """Largest scaled residual |E x − e| / (1 + |e_i| + ‖E_i‖∞ ‖x‖∞)."""
@@ -69,7 +92,11 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
 def at_limits(x: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
     """Masks of the rows of G0 at their lower and at their upper limit at x:
     |G0_i x − limit| ≤ tol · (1 + |G0_i x|)."""
-    v = np.dot(hard.G0, x)
+    return limit_masks(np.dot(hard.G0, x), hard, tol)
+
+
+def limit_masks(v: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`at_limits` from the row values v = G0 x."""
     band = np.abs(v)
     band += 1.0
     band *= tol
@@ -93,16 +120,17 @@ def active_rows(
 
 def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
     """The names of the sides in the masks (see :func:`active_rows`)."""
-    rows = np.flatnonzero(at_hi | at_lo)
+    rows = (at_hi | at_lo).nonzero()[0]
     if not rows.size:
         return ()
     out: list[str] = []
-    for i in rows:
+    for i in rows.tolist():
         name = names[i]
+        lo, hi = bool(at_lo[i]), bool(at_hi[i])
         if isinstance(name, tuple):
-            if at_lo[i] and name[0]:
+            if lo and name[0]:
                 out.append(name[0])
-            if at_hi[i] and name[1] and not (at_lo[i] and name[1] == name[0]):
+            if hi and name[1] and not (lo and name[1] == name[0]):
                 out.append(name[1])
         elif name:
             out.append(name)
@@ -113,7 +141,8 @@ class Checked(NamedTuple):
     """A problem converted to float arrays of the solver's dimensions.
 
     ``bad`` is ``None`` for usable data, else a message naming the offending field.
-    Arrays may be the caller's own or shared read-only constants: never write to them.
+    Arrays may be the caller's own, shared read-only constants or views of a solver's
+    :class:`Stack`: never write to them.
     """
 
     A: tuple[FloatArray, ...]
@@ -185,8 +214,118 @@ class _Field:
         return f"levels[{self.k}].{self.part} ({self.name!r})"
 
 
+class Stack:
+    """A solver's copy of one problem's data, in buffers allocated once.
+
+    One flat array holds the stacked rows ``[E; A_1; …; A_L]``, their targets
+    ``[e; b_1; …; b_L]`` and the hard rows ``G0 = [C; I]`` (see :class:`HardRows`), so that
+    one reduction tells whether every matrix and target is finite, and the unconstrained
+    step reads the stacked rows as they are. The limits ``[l, lb; u, ub]`` are one (2, p + N)
+    array. Every view below is refilled by each :func:`validate` given this stack.
+
+    Args:
+        n_var: N.
+        level_rows: Rows of each level.
+        n_eq: Rows of E.
+        n_ineq: Rows p of C.
+
+    Attributes:
+        data: The flat array (the identity block of G0 included: it is finite).
+        rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
+        E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
+        starts: First row of each level in ``rows``.
+        live: The levels with rows.
+        G0, limits, row_norms: The hard rows, their limits and norms.
+        hard: The :class:`HardRows` of these three.
+    """
+
+    __slots__ = (
+        "A",
+        "E",
+        "G0",
+        "_weights",
+        "b",
+        "data",
+        "e",
+        "hard",
+        "level_rows",
+        "limits",
+        "live",
+        "n_eq",
+        "n_ineq",
+        "n_var",
+        "rhs",
+        "row_norms",
+        "rows",
+        "starts",
+    )
+
+    def __init__(self, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int) -> None:
+        self.n_var, self.n_eq, self.n_ineq = n_var, n_eq, n_ineq
+        self.level_rows = tuple(level_rows)
+        n_rows = n_eq + sum(self.level_rows)
+        m = n_ineq + n_var
+        end_rows, end_rhs = n_rows * n_var, n_rows * n_var + n_rows
+        self.data = np.zeros(end_rhs + m * n_var)
+        self.rows = self.data[:end_rows].reshape(n_rows, n_var)
+        self.rhs = self.data[end_rows:end_rhs]
+        self.G0 = self.data[end_rhs:].reshape(m, n_var)
+        self.G0[n_ineq:] = np.eye(n_var)
+        self.limits = np.empty((2, m))
+        self.row_norms = np.ones(m)
+        self.hard = HardRows(self.G0, self.limits, self.row_norms)
+        self.E, self.e = self.rows[:n_eq], self.rhs[:n_eq]
+        starts, start = [], n_eq
+        for r in self.level_rows:
+            starts.append(start)
+            start += r
+        self.starts = tuple(starts)
+        self.A = tuple(self.rows[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
+        self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
+        self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
+        self._weights: tuple[tuple[float, ...], FloatArray] | None = None
+
+    def row_weights(self, weights: tuple[float, ...]) -> FloatArray:
+        """Each level row's weight (the level's), rows of E left out; made again only when
+        the weights change."""
+        if self._weights is None or self._weights[0] != weights:
+            per_row = np.repeat(np.asarray(weights, dtype=float), self.level_rows)
+            self._weights = (weights, per_row)
+        return self._weights[1]
+
+    def fill(self, checked: Checked) -> Checked:
+        """Copy usable ``checked`` data in; the same data with A, b, E, e as views of it."""
+        for A_k, b_k, A, b in zip(self.A, self.b, checked.A, checked.b, strict=True):
+            A_k[...] = A
+            b_k[...] = b
+        self.E[...] = checked.E
+        self.e[...] = checked.e
+        self._fill_hard(checked.C, checked.l, checked.u, checked.lb, checked.ub)
+        return checked._replace(A=self.A, b=self.b, E=self.E, e=self.e)
+
+    def _fill_hard(
+        self,
+        C: FloatArray,
+        l: FloatArray,  # noqa: E741
+        u: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+    ) -> None:
+        p, limits = self.n_ineq, self.limits
+        self.G0[:p] = C
+        limits[0, :p] = l
+        limits[0, p:] = lb
+        limits[1, :p] = u
+        limits[1, p:] = ub
+
+
 def validate(
-    problem: Problem, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int
+    problem: Problem,
+    n_var: int,
+    level_rows: Sequence[int],
+    n_eq: int,
+    n_ineq: int,
+    stack: Stack | None = None,
 ) -> Checked:
     """Check shapes (``ValueError``) and values (``Checked.bad``) of one tick's problem.
 
@@ -196,6 +335,8 @@ def validate(
         level_rows: Row count of each level, fixed at construction.
         n_eq: Rows of E.
         n_ineq: Rows of C.
+        stack: A :class:`Stack` of these dimensions to copy usable data into; then the
+            returned A, b, E and e are views of it (the same numbers).
     """
     levels = problem.levels
     if len(levels) != len(level_rows):
@@ -203,6 +344,12 @@ def validate(
             f"problem.levels has {len(levels)} levels, the solver was built with "
             f"level_rows={list(level_rows)}"
         )
+    if stack is not None:
+        fast = _validate_into(problem, stack)
+        if fast is not None:
+            return fast
+        checked = validate(problem, n_var, level_rows, n_eq, n_ineq)
+        return checked if checked.bad is not None else stack.fill(checked)
     fast = _validate_fast(problem, n_var, level_rows, n_eq, n_ineq)
     if fast is not None:
         return fast
@@ -224,11 +371,6 @@ def validate(
         raise ValueError(f"bound_names has {len(problem.bound_names)} names, expected {n_var}")
     bad = _bad_values(As, bs, ws, levels, E, e, C, l, u, lb, ub)
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, bad)
-
-
-_F64 = np.dtype(np.float64)
-_SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
-_ALL, _LE = np.logical_and.reduce, np.less_equal
 
 
 def _exact(value: object, shape: tuple[int, ...]) -> bool:
@@ -292,6 +434,55 @@ def _validate_fast(
         if lo.size and not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
             return None
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, None)
+
+
+def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
+    """:func:`_validate_fast` copying the data into ``stack`` as it goes: the same cases are
+    accepted (the same answer otherwise: ``None``, left to the full path), with one
+    finiteness reduction over the stack's data and one check of the limits' stack."""
+    n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
+    ws = []
+    for lev, r, A_k, b_k in zip(problem.levels, stack.level_rows, stack.A, stack.b, strict=True):
+        A, b = lev.A, lev.b
+        if not (_exact(A, (r, n_var)) and _exact(b, (r,))):
+            return None
+        w = float(lev.weight)
+        if not (w >= 0.0 and w < math.inf):
+            return None
+        A_k[...] = A
+        b_k[...] = b
+        ws.append(w)
+    E, e, C = problem.E, problem.e, problem.C
+    if not (E is None and e is None and n_eq == 0):
+        if not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
+            return None
+        stack.E[...] = E
+        stack.e[...] = e
+    if C is None and n_ineq == 0:
+        C = constant((0, n_var), 0.0)
+    elif not _exact(C, (n_ineq, n_var)):
+        return None
+    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
+    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
+        if value is not None and not _exact(value, (rows,)):
+            return None
+    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+        return None
+    if problem.bound_names is not None and len(problem.bound_names) != n_var:
+        return None
+    l = constant((n_ineq,), -np.inf) if l is None else l  # noqa: E741
+    u = constant((n_ineq,), np.inf) if u is None else u
+    lb = constant((n_var,), -np.inf) if lb is None else lb
+    ub = constant((n_var,), np.inf) if ub is None else ub
+    stack._fill_hard(C, l, u, lb, ub)
+    # one sum for every matrix and target: NaN and ±inf propagate into it (as in
+    # _validate_fast, an overflow of huge data counts too, and the full path decides)
+    if not math.isfinite(_SUM(stack.data, None)):
+        return None
+    lo, hi = stack.limits  # NaN fails every comparison, so this also catches NaN limits
+    if not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
+        return None
+    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
 
 
 def _finite(arr: FloatArray) -> bool:

@@ -31,15 +31,16 @@ from hqp_hybrid.qp.cascade import (
 from hqp_hybrid.qp.guards import (
     Checked,
     HardRows,
-    active_rows,
+    Stack,
     at_limits,
     equality_violation,
+    limit_masks,
     row_names,
     validate,
 )
 from hqp_hybrid.qp.problem import FloatArray, Problem, QPResult, RowName
 from hqp_hybrid.qp.settings import SolverSettings
-from hqp_hybrid.qp.unconstrained import equality_solution, satisfies
+from hqp_hybrid.qp.unconstrained import equality_solution
 from hqp_hybrid.qp.weighted import solve_weighted
 
 #: Working-set guesses: the running hit rate's gain per guess, and the probe period (ticks)
@@ -48,10 +49,6 @@ _RATE_GAIN, _PROBE = 0.1, 8
 
 #: The priority modes: a strict cascade, or one weighted QP.
 PRIORITIES: tuple[str, ...] = ("strict", "weighted")
-
-
-def _norm(v: FloatArray) -> float:
-    return math.sqrt(float(np.dot(v, v)))
 
 
 class HierarchicalSolver:
@@ -107,11 +104,11 @@ class HierarchicalSolver:
             for _ in range(n_slots + 1)  # + 1: feasibility projection
         ]
         self.backend = self._backends[0].name
-        # hard rows [C; I]: the identity block is written once, C every solve
-        self._G0 = np.zeros((m, self.n_var))
-        self._G0[self.n_ineq :] = np.eye(self.n_var)
-        self._row_norms = np.ones(m)
-        self._limits = np.empty((2, m))
+        # each solve's data, copied in by the guard: the stacked levels and the hard rows
+        # [C; I] (the identity block written once) with their limits
+        self._stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        self._nan_residuals = tuple(float("nan") for _ in self.level_rows)
+        self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
         self._default_bounds = tuple(f"x[{i}]" for i in range(self.n_var))
         self._warm: list[FloatArray | None] = [None] * n_slots
@@ -127,19 +124,13 @@ class HierarchicalSolver:
         Raises:
             ValueError: a shape does not match the dimensions given at construction.
         """
-        checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        stack = self._stack  # (HardRows and checked keep views of it only for this call)
+        checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq, stack)
         n_levels = len(self.level_rows)
         if checked.bad is not None:
             return self._result(None, "bad_data", checked, 0, (), 0)
-        G0, norms, p = self._G0, self._row_norms, self.n_ineq
-        if p:
-            G0[:p] = checked.C
-        limits = self._limits  # (HardRows keeps a view only for this call)
-        limits[0, :p] = checked.l
-        limits[0, p:] = checked.lb
-        limits[1, :p] = checked.u
-        limits[1, p:] = checked.ub
-        hard = HardRows(G0, limits, norms)
+        G0, norms, p = stack.G0, stack.row_norms, self.n_ineq
+        hard = stack.hard
         ws = self._working_set
         strict = self.priorities == "strict"
         band = _band(problem, checked, hard) if strict else None
@@ -169,11 +160,12 @@ class HierarchicalSolver:
                 checked.b,
                 checked.weights,
                 self.priorities == "strict",
+                stack,
             )
-            if x is not None and satisfies(
-                x, checked.C, checked.l, checked.u, checked.lb, checked.ub
-            ):
-                active = active_rows(x, hard, self._names(problem), self.settings.active_tol)
+            v = None if x is None else hard.within(x)
+            if v is not None:
+                at_lo, at_hi = limit_masks(v, hard, self.settings.active_tol)
+                active = row_names(at_lo, at_hi, self._names(problem))
                 return self._result(x, "solved", checked, n_levels, active, 0)
         if p:  # the row norms only the cascade reads (filled in place: ``hard`` holds them)
             np.sqrt(np.einsum("ij,ij->i", checked.C, checked.C), out=norms[:p])
@@ -315,8 +307,18 @@ class HierarchicalSolver:
         return None
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
+        """The names of the rows of G0 (made again only when the name sequences are other
+        objects than last time)."""
+        cached = self._names_of
+        if (
+            cached is not None
+            and problem.ineq_names is cached[0]
+            and problem.bound_names is cached[1]
+        ):
+            return cached[2]
         ineq = self._default_ineq if problem.ineq_names is None else tuple(problem.ineq_names)
         bounds = self._default_bounds if problem.bound_names is None else tuple(problem.bound_names)
+        self._names_of = (problem.ineq_names, problem.bound_names, ineq + bounds)
         return ineq + bounds
 
     def _result(
@@ -329,9 +331,9 @@ class HierarchicalSolver:
         iterations: int,
     ) -> QPResult:
         if x is None or checked.bad is not None:
-            residuals = tuple(float("nan") for _ in self.level_rows)
+            residuals = self._nan_residuals
         else:
-            residuals = tuple(_norm(A @ x - b) for A, b in zip(checked.A, checked.b, strict=True))
+            residuals = self._residuals(x)
         return QPResult(
             x=x,
             ok=x is not None,
@@ -342,6 +344,18 @@ class HierarchicalSolver:
             iterations=iterations,
             backend=self.backend,
         )
+
+    def _residuals(self, x: FloatArray) -> tuple[float, ...]:
+        """‖A_k x − b_k‖ of each level (0 for a level without rows), from one product with
+        the stacked rows (:class:`~hqp_hybrid.qp.guards.Stack`, filled for this solve)."""
+        stack = self._stack
+        r = np.dot(stack.rows, x)
+        r -= stack.rhs
+        out = [0.0] * len(self.level_rows)
+        for k in stack.live:
+            r_k = r[stack.starts[k] : stack.starts[k] + self.level_rows[k]]
+            out[k] = math.sqrt(float(np.dot(r_k, r_k)))
+        return tuple(out)
 
 
 def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:

@@ -20,8 +20,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
+from hqp_hybrid.qp.guards import Stack, finite
 from hqp_hybrid.qp.linalg import rank, svd
 from hqp_hybrid.qp.problem import FloatArray
+
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 _RANK_TOL = 1e-10
 _PIVOT_TOL = 1e-10  # LU pivots smaller than this (relative) mean a singular KKT matrix
@@ -47,6 +50,7 @@ def kkt_solution(
     b: tuple[FloatArray, ...],
     weights: tuple[float, ...],
     strict: bool,
+    stack: Stack | None = None,
 ) -> FloatArray | None:
     """The same point from one KKT solve (LU), when the hierarchy is regular.
 
@@ -60,34 +64,48 @@ def kkt_solution(
     Weighted: the same system with Σ w_k A_kᵀ A_k and R = E. Returns None when that matrix is
     singular (levels in conflict or x not determined): :func:`equality_solution` then runs
     the SVD recursion, which handles every case.
+
+    ``stack``: the same data in a :class:`~hqp_hybrid.qp.guards.Stack` (E, A, b are its
+    views), whose rows are then R and r as they are instead of stacked again.
     """
-    levels = [k for k in range(len(A)) if A[k].shape[0]]
+    levels = stack.live if stack is not None else [k for k in range(len(A)) if A[k].shape[0]]
     if not levels:
         return None
     if strict:
         last = levels[-1]
         H = A[last].T @ A[last]
         g = A[last].T @ b[last]
-        R = [E] + [A[k] for k in levels[:-1]]
-        r = [e] + [b[k] for k in levels[:-1]]
+        if stack is not None:  # [E; A_1; …; A_{L−1}] are the rows above the last level's
+            end = stack.starts[last]
+            R, r = stack.rows[:end], stack.rhs[:end]
+        else:
+            R = np.vstack([E] + [A[k] for k in levels[:-1]])
+            r = np.concatenate([e] + [b[k] for k in levels[:-1]])
+    elif stack is not None:  # Σ w_k A_kᵀ A_k = Lᵀ W L over the stacked level rows L
+        L, b_L = stack.rows[stack.n_eq :], stack.rhs[stack.n_eq :]
+        WL = L * stack.row_weights(weights)[:, None]
+        H = L.T @ WL
+        g = WL.T @ b_L
+        R, r = E, e
     else:
         H = sum(weights[k] * (A[k].T @ A[k]) for k in levels)
         g = sum(weights[k] * (A[k].T @ b[k]) for k in levels)
-        R, r = [E], [e]
-    R = np.vstack(R)
+        R, r = E, e
     n, p = H.shape[0], R.shape[0]
     K = np.zeros((n + p, n + p))
     K[:n, :n] = H
     K[:n, n:] = R.T
     K[n:, :n] = R
-    rhs = np.concatenate([g, *r])
+    rhs = np.empty(n + p)
+    rhs[:n] = g
+    rhs[n:] = r
     lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
     pivots = np.abs(lu.diagonal())
-    if pivots.min() <= _PIVOT_TOL * pivots.max():  # (nearly) singular: dependent rows
+    if _MIN(pivots) <= _PIVOT_TOL * _MAX(pivots):  # (nearly) singular: dependent rows
         return None
-    if not np.isfinite(sol).all():
+    if not finite(sol):
         return None
     return sol[:n]
 
@@ -99,12 +117,14 @@ def equality_solution(
     b: tuple[FloatArray, ...],
     weights: tuple[float, ...],
     strict: bool,
+    stack: Stack | None = None,
 ) -> FloatArray | None:
     """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality.
 
     Returns None when a factorisation fails (the caller then runs the full cascade).
+    ``stack``: the same data stacked (see :func:`kkt_solution`).
     """
-    x = kkt_solution(E, e, A, b, weights, strict)
+    x = kkt_solution(E, e, A, b, weights, strict, stack)
     if x is not None:
         return x
     n = A[0].shape[1] if A else E.shape[1]
