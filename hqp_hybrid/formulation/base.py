@@ -217,6 +217,7 @@ class ModeArrays:
         dims: The mode's sizes (:meth:`Formulation.dims`).
         C: The hard rows' matrix to use (for levels that are views of its rows); None: zeros.
         views: Level matrices to use instead of new ones (by level name).
+        target_views: Level targets to use instead of new ones (by level name).
 
     Attributes:
         A, b: Each level's matrix and target, by name.
@@ -234,11 +235,13 @@ class ModeArrays:
         dims: Dims,
         C: np.ndarray | None = None,
         views: dict[str, np.ndarray] | None = None,
+        target_views: dict[str, np.ndarray] | None = None,
     ) -> None:
         n_var = dims.n_var
         self.A = {name: np.zeros((r, n_var)) for name, r in dims.level_rows.items()}
         self.A.update(views or {})
         self.b = {name: np.zeros(r) for name, r in dims.level_rows.items()}
+        self.b.update(target_views or {})
         self.E = np.zeros((dims.n_eq, n_var))
         self.e = np.zeros(dims.n_eq)
         self.C = np.zeros((dims.n_ineq, n_var)) if C is None else C

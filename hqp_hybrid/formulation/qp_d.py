@@ -93,8 +93,21 @@ class QPD(Formulation):
         super().__init__(n, m, priorities, qdd_limits)
         self._no_names = [("", "")] * n
         self._modes: dict[bool, ModeArrays] = {}
+        # the motion level in one product: Tᵀ [J, 0, a_p − a_d, a_d − J̇q̇] = [A_motion, b_motion]
+        # (the zero column is f's, in contact), the scale's column then divided by −c
+        self._motion_in: dict[bool, np.ndarray] = {}
+        self._motion_out: dict[bool, np.ndarray] = {}
         for contact in (False, True):
-            arrays = ModeArrays(self, self.dims(contact))
+            dims = self.dims(contact)
+            n_var, rows = dims.n_var, dims.level_rows["motion"]
+            self._motion_in[contact] = np.zeros((m, n_var + 1))
+            out = self._motion_out[contact] = np.zeros((rows, n_var + 1))
+            arrays = ModeArrays(
+                self,
+                dims,
+                views={"motion": out[:, :n_var]},
+                target_views={"motion": out[:, n_var]},
+            )
             arrays.A["scale"][0, -1] = 1.0  # s = 1 (as σ = c s: σ = c)
             arrays.lb[-1] = 0.0
             if contact:
@@ -125,14 +138,16 @@ class QPD(Formulation):
         if L_t is None:
             raise np.linalg.LinAlgError("M(q) is not positive definite")
         qdd0 = ref.posture
-        Tt = self.tangent_basis(ref).T
-        motion = A["motion"]  # (q̈, [f], s): the f column stays 0
-        motion[:, :n] = Tt @ J
         # Tᵀ (J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0, a_d = −K_d ẋ: s scales all but the damping
-        column = Tt @ (ref.a_p - ref.damping)
+        task = self._motion_in[contact]  # (q̈, [f], s | target)
+        task[:, :n] = J
+        np.subtract(ref.a_p, ref.damping, out=task[:, -2])
+        np.subtract(ref.damping, state.dJv, out=task[:, -1])
+        motion = self._motion_out[contact]
+        np.dot(self.tangent_basis(ref).T, task, out=motion)
+        column = motion[:, -2]
         unit = column_norm(column)
-        np.divide(column, -unit, out=motion[:, -1])
-        b["motion"][:] = Tt @ (ref.damping - state.dJv)
+        np.divide(column, -unit, out=column)
         b["scale"][0] = unit
         posture = A["posture"]  # the f and s columns stay 0
         if self.weighted:
@@ -143,16 +158,17 @@ class QPD(Formulation):
             b["posture"][:] = P @ qdd0
         else:
             posture[:, :n] = L_t
-            b["posture"][:] = L_t @ qdd0
+            np.dot(L_t, qdd0, out=b["posture"])
         tau_b = state.h - J.T @ ref.compensation
         C = arrays.C
         C[:, :n] = M
         ub = arrays.ub
         if contact:
             b["force"][0] = ref.f_star
-            arrays.E[0, :n] = ref.nu @ J
-            arrays.e[0] = -ref.nu @ state.dJv
-            C[:, n] = -(J.T @ ref.nu)
+            j_nu = ref.nu @ J  # (Jᵀ ν)ᵀ
+            arrays.E[0, :n] = j_nu
+            arrays.e[0] = -float(ref.nu @ state.dJv)
+            np.negative(j_nu, out=C[:, n])
             ub[n] = np.inf if bounds.max_force is None else bounds.max_force
         if self.qdd_limits:
             arrays.lb[:n] = bounds.qdd_lo

@@ -75,12 +75,22 @@ class QPK(Formulation):
         self._eye = np.eye(n)
         self._s_names = [("s_min", "")]
         self._modes: dict[bool, ModeArrays] = {}
+        # the motion level in one product: Tᵀ [W, w_p − w_d, W h + w_d − c_t S_p F_c] =
+        # [A_motion, b_motion], the scale's column then divided by −c
+        self._motion_in = np.zeros((m, n + 2))
+        self._motion_out: dict[bool, np.ndarray] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             # the hard rows: the contact row (also the force level's matrix), then q̈'s
             C = np.zeros((dims.n_ineq, n + 1))
-            views = {"force": C[:1]} if contact else None
-            arrays = ModeArrays(self, dims, C=C, views=views)
+            out = self._motion_out[contact] = np.zeros((dims.level_rows["motion"], n + 2))
+            arrays = ModeArrays(
+                self,
+                dims,
+                C=C,
+                views={"motion": out[:, : n + 1], **({"force": C[:1]} if contact else {})},
+                target_views={"motion": out[:, n + 1]},
+            )
             arrays.A["scale"][0, n] = 1.0
             arrays.A["scale"].flags.writeable = False
             arrays.lb[n] = 0.0
@@ -111,19 +121,23 @@ class QPK(Formulation):
             b["force"][0] = nu_Wh - ref.f_star
             l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
             u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
-        Tt = self.tangent_basis(ref).T
-        motion = A["motion"]
-        motion[:, :n] = Tt @ W
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
-        column = Tt @ (ref.w_p - ref.damping)
+        task = self._motion_in  # (τ, s | target)
+        task[:, :n] = W
+        np.subtract(ref.w_p, ref.damping, out=task[:, n])
+        target = task[:, n + 1]
+        np.add(Wh, ref.damping, out=target)
+        target -= ref.compensation
+        motion = self._motion_out[contact]
+        np.dot(self.tangent_basis(ref).T, task, out=motion)
+        column = motion[:, n]
         unit = column_norm(column)
-        np.divide(column, -unit, out=motion[:, n])
-        b["motion"][:] = Tt @ (Wh + ref.damping - ref.compensation)
+        np.divide(column, -unit, out=column)
         b["scale"][0] = unit
         if n > self.m:
-            N_K = A["posture"]
-            N_K[:, :n] = self._eye - J.T @ W  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
-            b["posture"][:] = N_K[:, :n] @ (state.h + ref.posture)
+            N_K = A["posture"][:, :n]
+            np.subtract(self._eye, J.T @ W, out=N_K)  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
+            np.dot(N_K, state.h + ref.posture, out=b["posture"])
         if self.qdd_limits:
             offset = state.M_inv @ (state.h - J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
             k = 1 if contact else 0

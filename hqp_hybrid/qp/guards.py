@@ -67,15 +67,10 @@ class HardRows:
         v = np.dot(self.G0, x)
         return not bool((np.maximum(self.lo0 - v, v - self.hi0) > tol * (1.0 + np.abs(v))).any())
 
-    def within(self, x: FloatArray) -> FloatArray | None:
-        """G0 x when x is finite and meets every row exactly (lo0 ≤ G0 x ≤ hi0, no tolerance:
-        a point beyond a limit by rounding is not within), else None."""
-        if not finite(x):
-            return None
-        v = np.dot(self.G0, x)
-        if _ALL(_LE(self.lo0, v)) and _ALL(_LE(v, self.hi0)):
-            return v
-        return None
+    def contain(self, v: FloatArray) -> bool:
+        """Whether the row values v = G0 x meet every limit exactly (lo0 ≤ v ≤ hi0, no
+        tolerance: a point beyond a limit by rounding does not)."""
+        return bool(_ALL(_LE(self.lo0, v)) and _ALL(_LE(v, self.hi0)))
 
 
 def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
@@ -217,11 +212,12 @@ class _Field:
 class Stack:
     """A solver's copy of one problem's data, in buffers allocated once.
 
-    One flat array holds the stacked rows ``[E; A_1; …; A_L]``, their targets
-    ``[e; b_1; …; b_L]`` and the hard rows ``G0 = [C; I]`` (see :class:`HardRows`), so that
-    one reduction tells whether every matrix and target is finite, and the unconstrained
-    step reads the stacked rows as they are. The limits ``[l, lb; u, ub]`` are one (2, p + N)
-    array. Every view below is refilled by each :func:`validate` given this stack.
+    One flat array holds the stacked rows ``[E; A_1; …; A_L]``, the hard rows ``G0 = [C; I]``
+    (see :class:`HardRows`) right below them, and the targets ``[e; b_1; …; b_L]``, so that
+    one reduction tells whether every matrix and target is finite, the unconstrained step
+    reads the stacked rows as they are, and one product gives every row's value at a point.
+    The limits ``[l, lb; u, ub]`` are one (2, p + N) array. Every view below is refilled by
+    each :func:`validate` given this stack.
 
     Args:
         n_var: N.
@@ -232,9 +228,14 @@ class Stack:
     Attributes:
         data: The flat array (the identity block of G0 included: it is finite).
         rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
+        products: ``[rows; G0]``, one matrix.
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
         starts: First row of each level in ``rows``.
         live: The levels with rows.
+        augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` with S = ``rows`` and
+            D = I on the rows of the last level with rows, 0 on the others (the strict
+            equality-first step, :func:`~hqp_hybrid.qp.unconstrained.kkt_solution`, writes
+            S and rhs in).
         G0, limits, row_norms: The hard rows, their limits and norms.
         hard: The :class:`HardRows` of these three.
     """
@@ -244,6 +245,8 @@ class Stack:
         "E",
         "G0",
         "_weights",
+        "augmented",
+        "augmented_rhs",
         "b",
         "data",
         "e",
@@ -254,6 +257,7 @@ class Stack:
         "n_eq",
         "n_ineq",
         "n_var",
+        "products",
         "rhs",
         "row_norms",
         "rows",
@@ -265,11 +269,12 @@ class Stack:
         self.level_rows = tuple(level_rows)
         n_rows = n_eq + sum(self.level_rows)
         m = n_ineq + n_var
-        end_rows, end_rhs = n_rows * n_var, n_rows * n_var + n_rows
-        self.data = np.zeros(end_rhs + m * n_var)
-        self.rows = self.data[:end_rows].reshape(n_rows, n_var)
-        self.rhs = self.data[end_rows:end_rhs]
-        self.G0 = self.data[end_rhs:].reshape(m, n_var)
+        end_g0 = (n_rows + m) * n_var
+        self.data = np.zeros(end_g0 + n_rows)
+        self.products = self.data[:end_g0].reshape(n_rows + m, n_var)
+        self.rows = self.products[:n_rows]
+        self.G0 = self.products[n_rows:]
+        self.rhs = self.data[end_g0:]
         self.G0[n_ineq:] = np.eye(n_var)
         self.limits = np.empty((2, m))
         self.row_norms = np.ones(m)
@@ -284,6 +289,14 @@ class Stack:
         self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
+        # the strict equality-first step's augmented system (its constant blocks made here)
+        self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
+        self.augmented_rhs = np.zeros(n_rows + n_var)
+        if self.live:
+            last = self.live[-1]
+            first = starts[last]
+            for i in range(first, first + self.level_rows[last]):
+                self.augmented[i, i] = 1.0
 
     def row_weights(self, weights: tuple[float, ...]) -> FloatArray:
         """Each level row's weight (the level's), rows of E left out; made again only when

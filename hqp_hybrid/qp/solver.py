@@ -107,6 +107,9 @@ class HierarchicalSolver:
         # each solve's data, copied in by the guard: the stacked levels and the hard rows
         # [C; I] (the identity block written once) with their limits
         self._stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        # where the rows of each level with rows start in the stack (the residuals' sums)
+        starts = [self._stack.starts[k] for k in self._stack.live]
+        self._live_starts = np.array(starts, dtype=np.intp)
         self._nan_residuals = tuple(float("nan") for _ in self.level_rows)
         self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
@@ -162,11 +165,13 @@ class HierarchicalSolver:
                 self.priorities == "strict",
                 stack,
             )
-            v = None if x is None else hard.within(x)
-            if v is not None:
-                at_lo, at_hi = limit_masks(v, hard, self.settings.active_tol)
-                active = row_names(at_lo, at_hi, self._names(problem))
-                return self._result(x, "solved", checked, n_levels, active, 0)
+            if x is not None:  # (finite) every row's value at x: the levels', then G0's
+                values = np.dot(stack.products, x)
+                v = values[stack.rows.shape[0] :]
+                if hard.contain(v):
+                    at_lo, at_hi = limit_masks(v, hard, self.settings.active_tol)
+                    active = row_names(at_lo, at_hi, self._names(problem))
+                    return self._result(x, "solved", checked, n_levels, active, 0, values)
         if p:  # the row norms only the cascade reads (filled in place: ``hard`` holds them)
             np.sqrt(np.einsum("ij,ij->i", checked.C, checked.C), out=norms[:p])
             np.maximum(norms[:p], 1e-300, out=norms[:p])
@@ -329,11 +334,13 @@ class HierarchicalSolver:
         solved: int,
         active: tuple[str, ...],
         iterations: int,
+        values: FloatArray | None = None,
     ) -> QPResult:
+        """The result of x (None: none); ``values``: the stack's products at x, if made."""
         if x is None or checked.bad is not None:
             residuals = self._nan_residuals
         else:
-            residuals = self._residuals(x)
+            residuals = self._residuals(x, values)
         return QPResult(
             x=x,
             ok=x is not None,
@@ -345,16 +352,20 @@ class HierarchicalSolver:
             backend=self.backend,
         )
 
-    def _residuals(self, x: FloatArray) -> tuple[float, ...]:
+    def _residuals(self, x: FloatArray, values: FloatArray | None) -> tuple[float, ...]:
         """‖A_k x − b_k‖ of each level (0 for a level without rows), from one product with
-        the stacked rows (:class:`~hqp_hybrid.qp.guards.Stack`, filled for this solve)."""
+        the stacked rows (:class:`~hqp_hybrid.qp.guards.Stack`, filled for this solve), or
+        from ``values``, the stack's products at x."""
         stack = self._stack
-        r = np.dot(stack.rows, x)
-        r -= stack.rhs
+        rows = stack.rows
+        r = np.dot(rows, x) if values is None else values[: rows.shape[0]]
+        r = r - stack.rhs
+        r *= r
         out = [0.0] * len(self.level_rows)
-        for k in stack.live:
-            r_k = r[stack.starts[k] : stack.starts[k] + self.level_rows[k]]
-            out[k] = math.sqrt(float(np.dot(r_k, r_k)))
+        if stack.live:  # each level's rows run from its start to the next one's (or the end)
+            squares = np.add.reduceat(r, self._live_starts).tolist()
+            for k, square in zip(stack.live, squares, strict=True):
+                out[k] = math.sqrt(square)
         return tuple(out)
 
 

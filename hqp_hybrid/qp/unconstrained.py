@@ -66,8 +66,17 @@ def kkt_solution(
     the SVD recursion, which handles every case.
 
     ``stack``: the same data in a :class:`~hqp_hybrid.qp.guards.Stack` (E, A, b are its
-    views), whose rows are then R and r as they are instead of stacked again.
+    views). Strict, the system is then solved in its augmented form, with the stacked rows
+    S = [R; A_L] and targets s = [r; b_L] as they are and D = diag(0, I) (I on A_L's rows):
+
+        [ D   S ] [y]   [s]
+        [ Sᵀ  0 ] [x] = [0]
+
+    whose rows on A_L give y_L = b_L − A_L x, so that Sᵀ y = 0 is A_Lᵀ A_L x + Rᵀ y_R = A_Lᵀ b_L:
+    the same x (and λ = y_R), the same singular cases, and no A_Lᵀ A_L to form.
     """
+    if stack is not None and strict:
+        return _augmented_solution(stack)
     levels = stack.live if stack is not None else [k for k in range(len(A)) if A[k].shape[0]]
     if not levels:
         return None
@@ -99,6 +108,26 @@ def kkt_solution(
     rhs = np.empty(n + p)
     rhs[:n] = g
     rhs[n:] = r
+    x = _solve(K, rhs, 0)
+    return None if x is None else x[:n]
+
+
+def _augmented_solution(stack: Stack) -> FloatArray | None:
+    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form."""
+    if not stack.live:
+        return None
+    K, rhs = stack.augmented, stack.augmented_rhs
+    S = stack.rows
+    p = S.shape[0]
+    K[:p, p:] = S
+    K[p:, :p] = S.T
+    rhs[:p] = stack.rhs
+    return _solve(K, rhs, p)
+
+
+def _solve(K: FloatArray, rhs: FloatArray, skip: int) -> FloatArray | None:
+    """The solution of K z = rhs from one LU, without its first ``skip`` entries; None when K is
+    (nearly) singular or the solution is not finite."""
     lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
@@ -107,7 +136,7 @@ def kkt_solution(
         return None
     if not finite(sol):
         return None
-    return sol[:n]
+    return sol[skip:]
 
 
 def equality_solution(
@@ -119,10 +148,11 @@ def equality_solution(
     strict: bool,
     stack: Stack | None = None,
 ) -> FloatArray | None:
-    """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality.
+    """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality,
+    finite.
 
-    Returns None when a factorisation fails (the caller then runs the full cascade).
-    ``stack``: the same data stacked (see :func:`kkt_solution`).
+    Returns None when a factorisation fails or x is not finite (the caller then runs the full
+    cascade). ``stack``: the same data stacked (see :func:`kkt_solution`).
     """
     x = kkt_solution(E, e, A, b, weights, strict, stack)
     if x is not None:
@@ -149,17 +179,18 @@ def equality_solution(
             x = x + Z @ z
             if Z_next is not None:
                 Z = Z @ Z_next
-        return x
+        return x if finite(x) else None
     rows = [np.sqrt(w) * (Ak @ Z) for Ak, w in zip(A, weights, strict=True) if Ak.shape[0]]
     rhs = [
         np.sqrt(w) * (bk - Ak @ x) for Ak, bk, w in zip(A, b, weights, strict=True) if Ak.shape[0]
     ]
     if not rows or Z.shape[1] == 0:
-        return x
+        return x if finite(x) else None
     out = _lstsq_null(np.vstack(rows), np.concatenate(rhs), False)
     if out is None:
         return None
-    return x + Z @ out[0]
+    x = x + Z @ out[0]
+    return x if finite(x) else None
 
 
 def satisfies(
