@@ -66,13 +66,18 @@ def assert_same(got, want):
 
 
 @pytest.mark.parametrize("priorities", [hh.Strict(), hh.Weighted()])
-@pytest.mark.parametrize("joint_limits", [False, True])
+@pytest.mark.parametrize("limits", ["static", "rate", "joint"])
 @pytest.mark.parametrize("law", ["K", "D"])
-def test_a_build_does_not_depend_on_the_builds_before_it(panda, law, joint_limits, priorities):
-    limits = [TorqueLimit(0.5 * panda.effort_limit), TorqueRateLimit(500.0), ForceLimit(40.0)]
+def test_a_build_does_not_depend_on_the_builds_before_it(panda, law, limits, priorities):
+    """Static limits give every tick the same bounds object (what depends on it alone is
+    written once); a torque-rate or joint limit, new bounds each tick."""
+    joint_limits = limits == "joint"
+    sides = [TorqueLimit(0.5 * panda.effort_limit), ForceLimit(40.0)]
+    if limits != "static":
+        sides.append(TorqueRateLimit(500.0))
     if joint_limits:
-        limits.append(JointLimits())
-    bounds = BoundsBuilder(panda, limits, 1e-3)
+        sides.append(JointLimits())
+    bounds = BoundsBuilder(panda, sides, 1e-3)
     make = FORMULATIONS[law]
     reused = make(panda.nv, 6, priorities, joint_limits)
     rng = np.random.default_rng(3)

@@ -13,6 +13,7 @@ and tick, and reads it within that tick).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -49,7 +50,7 @@ SCALE_BACKOFF = 0.2
 def column_norm(column: np.ndarray) -> float:
     """The norm of the motion reference's column, the unit of the motion scale's variable
     (1 when the reference is negligible)."""
-    norm = float(np.sqrt(column @ column))
+    norm = math.sqrt(float(column @ column))
     return norm if norm > 1e-9 else 1.0
 
 
@@ -253,6 +254,11 @@ class ModeArrays:
         self.names = tuple(level.name for level in self.levels)
         self._bounds: Bounds | None = None
         self._problem: Problem | None = None
+
+    def same_bounds(self, bounds: Bounds) -> bool:
+        """Whether ``bounds`` is the object the last :meth:`problem` was made with (then the
+        arrays written from it alone still hold its numbers)."""
+        return bounds is self._bounds and self._problem is not None
 
     def problem(
         self,

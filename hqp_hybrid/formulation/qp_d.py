@@ -169,10 +169,12 @@ class QPD(Formulation):
             arrays.E[0, :n] = j_nu
             arrays.e[0] = -float(ref.nu @ state.dJv)
             np.negative(j_nu, out=C[:, n])
-            ub[n] = np.inf if bounds.max_force is None else bounds.max_force
-        if self.qdd_limits:
-            arrays.lb[:n] = bounds.qdd_lo
-            ub[:n] = bounds.qdd_hi
+        if not arrays.same_bounds(bounds):
+            if contact:
+                ub[n] = np.inf if bounds.max_force is None else bounds.max_force
+            if self.qdd_limits:
+                arrays.lb[:n] = bounds.qdd_lo
+                ub[:n] = bounds.qdd_hi
         ub[-1] = unit
         np.subtract(bounds.tau_lo, tau_b, out=arrays.l)
         np.subtract(bounds.tau_hi, tau_b, out=arrays.u)

@@ -144,8 +144,9 @@ class QPK(Formulation):
             C[k:, :n] = state.M_inv
             np.add(bounds.qdd_lo, offset, out=l[k:])
             np.add(bounds.qdd_hi, offset, out=u[k:])
-        arrays.lb[:n] = bounds.tau_lo
-        arrays.ub[:n] = bounds.tau_hi
+        if not arrays.same_bounds(bounds):
+            arrays.lb[:n] = bounds.tau_lo
+            arrays.ub[:n] = bounds.tau_hi
         arrays.ub[n] = unit
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return KTick(qp, a_n, nu_Wh, unit, arrays.names)

@@ -18,6 +18,7 @@ scaled by ``1 + |row value|`` (relative for large values, absolute near 0).
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -67,11 +68,6 @@ class HardRows:
         v = np.dot(self.G0, x)
         return not bool((np.maximum(self.lo0 - v, v - self.hi0) > tol * (1.0 + np.abs(v))).any())
 
-    def contain(self, v: FloatArray) -> bool:
-        """Whether the row values v = G0 x meet every limit exactly (lo0 ≤ v ≤ hi0, no
-        tolerance: a point beyond a limit by rounding does not)."""
-        return bool(_ALL(_LE(self.lo0, v)) and _ALL(_LE(v, self.hi0)))
-
 
 def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
     """Largest scaled residual |E x − e| / (1 + |e_i| + ‖E_i‖∞ ‖x‖∞)."""
@@ -113,13 +109,47 @@ def active_rows(
     return row_names(at_lo, at_hi, names)
 
 
-def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
-    """The names of the sides in the masks (see :func:`active_rows`)."""
-    rows = (at_hi | at_lo).nonzero()[0]
-    if not rows.size:
+def names_within(
+    v: FloatArray, hard: HardRows, tol: float, names: Sequence[RowName]
+) -> tuple[str, ...] | None:
+    """:func:`row_names` of the rows at a limit at the row values v = G0 x (the test of
+    :func:`at_limits`), or None when some row leaves its limits, exactly (no tolerance: a
+    point beyond a limit by rounding is out).
+
+    A row beyond a limit is within ``tol`` of it on that side too, so only the rows at a
+    limit are compared exactly. One pass over plain floats (a few dozen rows: cheaper than
+    the array operations, and the same IEEE arithmetic).
+    """
+    at_lo: list[bool] = []
+    at_hi: list[bool] = []
+    rows: list[int] = []
+    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), strict=True)
+    for i, (vi, lo, hi) in enumerate(values):
+        band = tol * (1.0 + abs(vi))
+        low, high = vi <= lo + band, vi >= hi - band
+        at_lo.append(low)
+        at_hi.append(high)
+        if low or high:
+            if vi < lo or vi > hi:
+                return None
+            rows.append(i)
+    return row_names(at_lo, at_hi, names, rows)
+
+
+def row_names(
+    at_lo: FloatArray | Sequence[bool],
+    at_hi: FloatArray | Sequence[bool],
+    names: Sequence[RowName],
+    rows: Sequence[int] | None = None,
+) -> tuple[str, ...]:
+    """The names of the sides in the masks (see :func:`active_rows`); ``rows``: the rows in
+    either mask, if known."""
+    if rows is None:
+        rows = (at_hi | at_lo).nonzero()[0].tolist()
+    if not rows:
         return ()
     out: list[str] = []
-    for i in rows.tolist():
+    for i in rows:
         name = names[i]
         lo, hi = bool(at_lo[i]), bool(at_hi[i])
         if isinstance(name, tuple):
@@ -226,16 +256,17 @@ class Stack:
         n_ineq: Rows p of C.
 
     Attributes:
-        data: The flat array (the identity block of G0 included: it is finite).
+        data: The flat array (the identity block of G0 and N zeros included: finite).
+        ones: As many ones (``data``'s sum is one product).
         rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
         products: ``[rows; G0]``, one matrix.
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
         starts: First row of each level in ``rows``.
         live: The levels with rows.
-        augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` with S = ``rows`` and
-            D = I on the rows of the last level with rows, 0 on the others (the strict
-            equality-first step, :func:`~hqp_hybrid.qp.unconstrained.kkt_solution`, writes
-            S and rhs in).
+        augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` (a view of
+            ``data``) with S = ``rows`` and D = I on the rows of the last level with rows, 0
+            on the others (the strict equality-first step,
+            :func:`~hqp_hybrid.qp.unconstrained.kkt_solution`, writes S in).
         G0, limits, row_norms: The hard rows, their limits and norms.
         hard: The :class:`HardRows` of these three.
     """
@@ -257,6 +288,7 @@ class Stack:
         "n_eq",
         "n_ineq",
         "n_var",
+        "ones",
         "products",
         "rhs",
         "row_norms",
@@ -270,11 +302,14 @@ class Stack:
         n_rows = n_eq + sum(self.level_rows)
         m = n_ineq + n_var
         end_g0 = (n_rows + m) * n_var
-        self.data = np.zeros(end_g0 + n_rows)
+        # (then N zeros: [rhs; 0] is the augmented system's right-hand side as it is)
+        self.data = np.zeros(end_g0 + n_rows + n_var)
         self.products = self.data[:end_g0].reshape(n_rows + m, n_var)
         self.rows = self.products[:n_rows]
         self.G0 = self.products[n_rows:]
-        self.rhs = self.data[end_g0:]
+        self.rhs = self.data[end_g0 : end_g0 + n_rows]
+        self.augmented_rhs = self.data[end_g0:]
+        self.ones = np.ones(self.data.shape[0])
         self.G0[n_ineq:] = np.eye(n_var)
         self.limits = np.empty((2, m))
         self.row_norms = np.ones(m)
@@ -291,7 +326,6 @@ class Stack:
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         # the strict equality-first step's augmented system (its constant blocks made here)
         self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
-        self.augmented_rhs = np.zeros(n_rows + n_var)
         if self.live:
             last = self.live[-1]
             first = starts[last]
@@ -488,12 +522,14 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     lb = constant((n_var,), -np.inf) if lb is None else lb
     ub = constant((n_var,), np.inf) if ub is None else ub
     stack._fill_hard(C, l, u, lb, ub)
-    # one sum for every matrix and target: NaN and ±inf propagate into it (as in
-    # _validate_fast, an overflow of huge data counts too, and the full path decides)
-    if not math.isfinite(_SUM(stack.data, None)):
+    # one sum for every matrix and target (a product with ones): NaN and ±inf propagate into
+    # it (as in _validate_fast, an overflow of huge data counts too, and the full path decides)
+    if not math.isfinite(np.dot(stack.data, stack.ones)):
         return None
-    lo, hi = stack.limits  # NaN fails every comparison, so this also catches NaN limits
-    if not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
+    # every lower limit ≤ its upper one (NaN fails every comparison: NaN limits too), then
+    # none +inf (lower) or −inf (upper); over plain floats, cheaper for a few dozen rows
+    lo, hi = stack.hard.lo0.tolist(), stack.hard.hi0.tolist()
+    if not (all(map(operator.le, lo, hi)) and max(lo) < math.inf and min(hi) > -math.inf):
         return None
     return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
 

@@ -34,7 +34,7 @@ from hqp_hybrid.qp.guards import (
     Stack,
     at_limits,
     equality_violation,
-    limit_masks,
+    names_within,
     row_names,
     validate,
 )
@@ -107,9 +107,6 @@ class HierarchicalSolver:
         # each solve's data, copied in by the guard: the stacked levels and the hard rows
         # [C; I] (the identity block written once) with their limits
         self._stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
-        # where the rows of each level with rows start in the stack (the residuals' sums)
-        starts = [self._stack.starts[k] for k in self._stack.live]
-        self._live_starts = np.array(starts, dtype=np.intp)
         self._nan_residuals = tuple(float("nan") for _ in self.level_rows)
         self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
@@ -168,9 +165,8 @@ class HierarchicalSolver:
             if x is not None:  # (finite) every row's value at x: the levels', then G0's
                 values = np.dot(stack.products, x)
                 v = values[stack.rows.shape[0] :]
-                if hard.contain(v):
-                    at_lo, at_hi = limit_masks(v, hard, self.settings.active_tol)
-                    active = row_names(at_lo, at_hi, self._names(problem))
+                active = names_within(v, hard, self.settings.active_tol, self._names(problem))
+                if active is not None:
                     return self._result(x, "solved", checked, n_levels, active, 0, values)
         if p:  # the row norms only the cascade reads (filled in place: ``hard`` holds them)
             np.sqrt(np.einsum("ij,ij->i", checked.C, checked.C), out=norms[:p])
@@ -359,13 +355,11 @@ class HierarchicalSolver:
         stack = self._stack
         rows = stack.rows
         r = np.dot(rows, x) if values is None else values[: rows.shape[0]]
-        r = r - stack.rhs
-        r *= r
+        r = (r - stack.rhs).tolist()  # a few dozen rows: plain floats from here
         out = [0.0] * len(self.level_rows)
-        if stack.live:  # each level's rows run from its start to the next one's (or the end)
-            squares = np.add.reduceat(r, self._live_starts).tolist()
-            for k, square in zip(stack.live, squares, strict=True):
-                out[k] = math.sqrt(square)
+        for k in stack.live:
+            start = stack.starts[k]
+            out[k] = math.hypot(*r[start : start + self.level_rows[k]])
         return tuple(out)
 
 

@@ -17,14 +17,14 @@ nothing binds cost a few SVDs instead of one QP per level.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import lapack
 
 from hqp_hybrid.qp.guards import Stack, finite
 from hqp_hybrid.qp.linalg import rank, svd
 from hqp_hybrid.qp.problem import FloatArray
-
-_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 _RANK_TOL = 1e-10
 _PIVOT_TOL = 1e-10  # LU pivots smaller than this (relative) mean a singular KKT matrix
@@ -116,13 +116,12 @@ def _augmented_solution(stack: Stack) -> FloatArray | None:
     """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form."""
     if not stack.live:
         return None
-    K, rhs = stack.augmented, stack.augmented_rhs
+    K = stack.augmented
     S = stack.rows
     p = S.shape[0]
     K[:p, p:] = S
     K[p:, :p] = S.T
-    rhs[:p] = stack.rhs
-    return _solve(K, rhs, p)
+    return _solve(K, stack.augmented_rhs, p)
 
 
 def _solve(K: FloatArray, rhs: FloatArray, skip: int) -> FloatArray | None:
@@ -131,10 +130,10 @@ def _solve(K: FloatArray, rhs: FloatArray, skip: int) -> FloatArray | None:
     lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
-    pivots = np.abs(lu.diagonal())
-    if _MIN(pivots) <= _PIVOT_TOL * _MAX(pivots):  # (nearly) singular: dependent rows
+    pivots = np.abs(lu.diagonal()).tolist()  # (a few dozen: plain floats are cheaper)
+    if min(pivots) <= _PIVOT_TOL * max(pivots):  # (nearly) singular: dependent rows
         return None
-    if not finite(sol):
+    if not all(map(math.isfinite, sol.tolist())):
         return None
     return sol[skip:]
 
