@@ -50,7 +50,7 @@ SCALE_BACKOFF = 0.2
 def column_norm(column: np.ndarray) -> float:
     """The norm of the motion reference's column, the unit of the motion scale's variable
     (1 when the reference is negligible)."""
-    norm = math.sqrt(float(column @ column))
+    norm = math.hypot(*column.tolist())  # (a handful of entries)
     return norm if norm > 1e-9 else 1.0
 
 

@@ -75,21 +75,23 @@ class QPK(Formulation):
         self._eye = np.eye(n)
         self._s_names = [("s_min", "")]
         self._modes: dict[bool, ModeArrays] = {}
-        # the motion level in one product: Tᵀ [W, w_p − w_d, W h + w_d − c_t S_p F_c] =
-        # [A_motion, b_motion], the scale's column then divided by −c
-        self._motion_in = np.zeros((m, n + 2))
+        # [W h, W] by one Cholesky solve in place (column-major: its first n + 1 columns are
+        # the right-hand side [J h, J]), then the motion level in one product:
+        # Tᵀ [W h, W, w_p − w_d, W h + w_d − c_t S_p F_c] = [·, A_motion, b_motion], the
+        # scale's column then divided by −c
+        self._motion_in = np.zeros((m, n + 3), order="F")
         self._motion_out: dict[bool, np.ndarray] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             # the hard rows: the contact row (also the force level's matrix), then q̈'s
             C = np.zeros((dims.n_ineq, n + 1))
-            out = self._motion_out[contact] = np.zeros((dims.level_rows["motion"], n + 2))
+            out = self._motion_out[contact] = np.zeros((dims.level_rows["motion"], n + 3))
             arrays = ModeArrays(
                 self,
                 dims,
                 C=C,
-                views={"motion": out[:, : n + 1], **({"force": C[:1]} if contact else {})},
-                target_views={"motion": out[:, n + 1]},
+                views={"motion": out[:, 1 : n + 2], **({"force": C[:1]} if contact else {})},
+                target_views={"motion": out[:, n + 2]},
             )
             arrays.A["scale"][0, n] = 1.0
             arrays.A["scale"].flags.writeable = False
@@ -106,13 +108,17 @@ class QPK(Formulation):
     def build(self, state: RobotState, ref: Reference, bounds: Bounds) -> KTick:
         n = self.n
         J = state.J
-        _, W, info = lapack.dposv(J @ J.T, J)  # W = (J Jᵀ)⁻¹ J by a Cholesky solve
+        task = self._motion_in  # (W h, W = (J Jᵀ)⁻¹ J, w_p − w_d, target), column-major
+        np.dot(J, state.h, out=task[:, 0])
+        task[:, 1 : n + 1] = J
+        # (J Jᵀ is symmetric: its transpose is the column-major matrix the solve takes as is)
+        _, _, info = lapack.dposv((J @ J.T).T, task[:, : n + 1], overwrite_a=1, overwrite_b=1)
         if info != 0:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
+        Wh, W = task[:, 0], task[:, 1 : n + 1]
         contact = ref.normal is not None
         arrays = self._modes[contact]
         A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
-        Wh = W @ state.h
         a_n, nu_Wh = None, 0.0
         if contact:
             a_n = A["force"]  # = C[:1], the contact row
@@ -122,15 +128,13 @@ class QPK(Formulation):
             l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
             u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
-        task = self._motion_in  # (τ, s | target)
-        task[:, :n] = W
-        np.subtract(ref.w_p, ref.damping, out=task[:, n])
-        target = task[:, n + 1]
+        np.subtract(ref.w_p, ref.damping, out=task[:, n + 1])
+        target = task[:, n + 2]
         np.add(Wh, ref.damping, out=target)
         target -= ref.compensation
         motion = self._motion_out[contact]
         np.dot(self.tangent_basis(ref).T, task, out=motion)
-        column = motion[:, n]
+        column = motion[:, n + 1]
         unit = column_norm(column)
         np.divide(column, -unit, out=column)
         b["scale"][0] = unit

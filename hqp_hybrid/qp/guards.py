@@ -120,20 +120,16 @@ def names_within(
     limit are compared exactly. One pass over plain floats (a few dozen rows: cheaper than
     the array operations, and the same IEEE arithmetic).
     """
-    at_lo: list[bool] = []
-    at_hi: list[bool] = []
-    rows: list[int] = []
-    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), strict=True)
-    for i, (vi, lo, hi) in enumerate(values):
+    out: list[str] = []
+    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), names, strict=True)
+    for vi, lo, hi, name in values:
         band = tol * (1.0 + abs(vi))
         low, high = vi <= lo + band, vi >= hi - band
-        at_lo.append(low)
-        at_hi.append(high)
         if low or high:
             if vi < lo or vi > hi:
                 return None
-            rows.append(i)
-    return row_names(at_lo, at_hi, names, rows)
+            _append_names(out, name, low, high)
+    return tuple(out)
 
 
 def row_names(
@@ -146,20 +142,21 @@ def row_names(
     either mask, if known."""
     if rows is None:
         rows = (at_hi | at_lo).nonzero()[0].tolist()
-    if not rows:
-        return ()
     out: list[str] = []
     for i in rows:
-        name = names[i]
-        lo, hi = bool(at_lo[i]), bool(at_hi[i])
-        if isinstance(name, tuple):
-            if lo and name[0]:
-                out.append(name[0])
-            if hi and name[1] and not (lo and name[1] == name[0]):
-                out.append(name[1])
-        elif name:
-            out.append(name)
+        _append_names(out, names[i], bool(at_lo[i]), bool(at_hi[i]))
     return tuple(out)
+
+
+def _append_names(out: list[str], name: RowName, lo: bool, hi: bool) -> None:
+    """Append the names of a row's sides at a limit (``lo``, ``hi``) to ``out``."""
+    if isinstance(name, tuple):
+        if lo and name[0]:
+            out.append(name[0])
+        if hi and name[1] and not (lo and name[1] == name[0]):
+            out.append(name[1])
+    elif name:
+        out.append(name)
 
 
 class Checked(NamedTuple):
@@ -263,6 +260,7 @@ class Stack:
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
         starts: First row of each level in ``rows``.
         live: The levels with rows.
+        shapes: The shapes of each level's A and b.
         augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` (a view of
             ``data``) with S = ``rows`` and D = I on the rows of the last level with rows, 0
             on the others (the strict equality-first step,
@@ -293,6 +291,7 @@ class Stack:
         "rhs",
         "row_norms",
         "rows",
+        "shapes",
         "starts",
     )
 
@@ -323,6 +322,7 @@ class Stack:
         self.A = tuple(self.rows[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
+        self.shapes = tuple(((r, n_var), (r,)) for r in self.level_rows)
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         # the strict equality-first step's augmented system (its constant blocks made here)
         self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
@@ -359,10 +359,11 @@ class Stack:
         ub: FloatArray,
     ) -> None:
         p, limits = self.n_ineq, self.limits
-        self.G0[:p] = C
-        limits[0, :p] = l
+        if p:
+            self.G0[:p] = C
+            limits[0, :p] = l
+            limits[1, :p] = u
         limits[0, p:] = lb
-        limits[1, :p] = u
         limits[1, p:] = ub
 
 
@@ -489,9 +490,11 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     finiteness reduction over the stack's data and one check of the limits' stack."""
     n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
     ws = []
-    for lev, r, A_k, b_k in zip(problem.levels, stack.level_rows, stack.A, stack.b, strict=True):
+    for lev, (a_shape, b_shape), A_k, b_k in zip(
+        problem.levels, stack.shapes, stack.A, stack.b, strict=True
+    ):
         A, b = lev.A, lev.b
-        if not (_exact(A, (r, n_var)) and _exact(b, (r,))):
+        if not (_exact(A, a_shape) and _exact(b, b_shape)):
             return None
         w = float(lev.weight)
         if not (w >= 0.0 and w < math.inf):
@@ -503,8 +506,9 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     if not (E is None and e is None and n_eq == 0):
         if not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
             return None
-        stack.E[...] = E
-        stack.e[...] = e
+        if n_eq:
+            stack.E[...] = E
+            stack.e[...] = e
     if C is None and n_ineq == 0:
         C = constant((0, n_var), 0.0)
     elif not _exact(C, (n_ineq, n_var)):
