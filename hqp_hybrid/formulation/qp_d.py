@@ -97,16 +97,18 @@ class QPD(Formulation):
         # (the zero column is f's, in contact), the scale's column then divided by −c
         self._motion_in: dict[bool, np.ndarray] = {}
         self._motion_out: dict[bool, np.ndarray] = {}
+        # (with Q = [T, ν], Formulation.task_basis: the last row of Qᵀ [J, ...] is νᵀ J, in
+        # contact, the contact row)
         for contact in (False, True):
             dims = self.dims(contact)
             n_var, rows = dims.n_var, dims.level_rows["motion"]
             self._motion_in[contact] = np.zeros((m, n_var + 1))
-            out = self._motion_out[contact] = np.zeros((rows, n_var + 1))
+            out = self._motion_out[contact] = np.zeros((m, n_var + 1))
             arrays = ModeArrays(
                 self,
                 dims,
-                views={"motion": out[:, :n_var]},
-                target_views={"motion": out[:, n_var]},
+                views={"motion": out[:rows, :n_var]},
+                target_views={"motion": out[:rows, n_var]},
             )
             arrays.A["scale"][0, -1] = 1.0  # s = 1 (as σ = c s: σ = c)
             arrays.lb[-1] = 0.0
@@ -143,9 +145,9 @@ class QPD(Formulation):
         task[:, :n] = J
         np.subtract(ref.a_p, ref.damping, out=task[:, -2])
         np.subtract(ref.damping, state.dJv, out=task[:, -1])
-        motion = self._motion_out[contact]
-        np.dot(self.tangent_basis(ref).T, task, out=motion)
-        column = motion[:, -2]
+        out = self._motion_out[contact]
+        np.dot(self.task_basis(ref).T, task, out=out)
+        column = A["motion"][:, -1]
         unit = column_norm(column)
         np.divide(column, -unit, out=column)
         b["scale"][0] = unit
@@ -165,7 +167,7 @@ class QPD(Formulation):
         ub = arrays.ub
         if contact:
             b["force"][0] = ref.f_star
-            j_nu = ref.nu @ J  # (Jᵀ ν)ᵀ
+            j_nu = out[-1, :n]  # νᵀ J
             arrays.E[0, :n] = j_nu
             arrays.e[0] = -float(ref.nu @ state.dJv)
             np.negative(j_nu, out=C[:, n])

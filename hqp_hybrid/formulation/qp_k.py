@@ -33,7 +33,7 @@ from hqp_hybrid.state import RobotState
 class KTick(TickProblem):
     """QP-K's problem of one tick: x = τ; the normal force −νᵀ W (τ − h)."""
 
-    __slots__ = ("_a_n", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
+    __slots__ = ("_a_n", "_a_row", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
 
     def __init__(
         self,
@@ -46,6 +46,7 @@ class KTick(TickProblem):
         self.qp = qp
         self.contact = a_n is not None
         self._a_n = a_n
+        self._a_row = None if a_n is None else a_n[0]
         self._nu_Wh = nu_Wh
         self.scale_unit = unit
         self._names = names
@@ -54,7 +55,7 @@ class KTick(TickProblem):
         return x[:-1].copy()
 
     def force_of(self, x: np.ndarray) -> float:
-        return 0.0 if self._a_n is None else float(self._nu_Wh - self._a_n[0] @ x)
+        return 0.0 if self._a_row is None else self._nu_Wh - float(self._a_row @ x)
 
     def level_names(self) -> tuple[str, ...]:
         return super().level_names() if self._names is None else self._names
@@ -76,22 +77,24 @@ class QPK(Formulation):
         self._s_names = [("s_min", "")]
         self._modes: dict[bool, ModeArrays] = {}
         # [W h, W] by one Cholesky solve in place (column-major: its first n + 1 columns are
-        # the right-hand side [J h, J]), then the motion level in one product:
-        # Tᵀ [W h, W, w_p − w_d, W h + w_d − c_t S_p F_c] = [·, A_motion, b_motion], the
-        # scale's column then divided by −c
+        # the right-hand side [J h, J]), then the motion level and the normal row in one
+        # product: Qᵀ [W h, W, w_p − w_d, W h + w_d − c_t S_p F_c] with Q = [T, ν]
+        # (Formulation.task_basis) is [·, A_motion, b_motion] on its first rows and
+        # [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the scale's column then divided by −c
         self._motion_in = np.zeros((m, n + 3), order="F")
         self._motion_out: dict[bool, np.ndarray] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             # the hard rows: the contact row (also the force level's matrix), then q̈'s
             C = np.zeros((dims.n_ineq, n + 1))
-            out = self._motion_out[contact] = np.zeros((dims.level_rows["motion"], n + 3))
+            rows = dims.level_rows["motion"]
+            out = self._motion_out[contact] = np.zeros((m, n + 3))
             arrays = ModeArrays(
                 self,
                 dims,
                 C=C,
-                views={"motion": out[:, 1 : n + 2], **({"force": C[:1]} if contact else {})},
-                target_views={"motion": out[:, n + 2]},
+                views={"motion": out[:rows, 1 : n + 2], **({"force": C[:1]} if contact else {})},
+                target_views={"motion": out[:rows, n + 2]},
             )
             arrays.A["scale"][0, n] = 1.0
             arrays.A["scale"].flags.writeable = False
@@ -119,22 +122,22 @@ class QPK(Formulation):
         contact = ref.normal is not None
         arrays = self._modes[contact]
         A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
-        a_n, nu_Wh = None, 0.0
-        if contact:
-            a_n = A["force"]  # = C[:1], the contact row
-            a_n[0, :n] = ref.nu @ W
-            nu_Wh = float(ref.nu @ Wh)
-            b["force"][0] = nu_Wh - ref.f_star
-            l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
-            u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
         np.subtract(ref.w_p, ref.damping, out=task[:, n + 1])
         target = task[:, n + 2]
         np.add(Wh, ref.damping, out=target)
         target -= ref.compensation
-        motion = self._motion_out[contact]
-        np.dot(self.tangent_basis(ref).T, task, out=motion)
-        column = motion[:, n + 1]
+        out = self._motion_out[contact]
+        np.dot(self.task_basis(ref).T, task, out=out)
+        a_n, nu_Wh = None, 0.0
+        if contact:
+            a_n = A["force"]  # = C[:1], the contact row νᵀ W
+            a_n[0, :n] = out[-1, 1 : n + 1]
+            nu_Wh = float(out[-1, 0])
+            b["force"][0] = nu_Wh - ref.f_star
+            l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
+            u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
+        column = A["motion"][:, n]
         unit = column_norm(column)
         np.divide(column, -unit, out=column)
         b["scale"][0] = unit
