@@ -82,6 +82,7 @@ class QPK(Formulation):
         # (Formulation.task_basis) is [·, A_motion, b_motion] on its first rows and
         # [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the scale's column then divided by −c
         self._motion_in = np.zeros((m, n + 3), order="F")
+        self._jjt = np.zeros((m, m))  # J Jᵀ, factored in place each tick
         self._motion_out: dict[bool, np.ndarray] = {}
         for contact in (False, True):
             dims = self.dims(contact)
@@ -114,8 +115,11 @@ class QPK(Formulation):
         task = self._motion_in  # (W h, W = (J Jᵀ)⁻¹ J, w_p − w_d, target), column-major
         np.dot(J, state.h, out=task[:, 0])
         task[:, 1 : n + 1] = J
-        # (J Jᵀ is symmetric: its transpose is the column-major matrix the solve takes as is)
-        _, _, info = lapack.dposv((J @ J.T).T, task[:, : n + 1], overwrite_a=1, overwrite_b=1)
+        JJt = self._jjt
+        np.dot(J, J.T, out=JJt)
+        # (J Jᵀ is symmetric: its transpose is the column-major matrix the solve takes as is;
+        # the arguments: a, b, lower, overwrite_a, overwrite_b)
+        _, _, info = lapack.dposv(JJt.T, task[:, : n + 1], 0, 1, 1)
         if info != 0:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
         Wh, W = task[:, 0], task[:, 1 : n + 1]

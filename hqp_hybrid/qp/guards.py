@@ -124,11 +124,10 @@ def names_within(
     values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), names, strict=True)
     for vi, lo, hi, name in values:
         band = tol * (1.0 + abs(vi))
-        low, high = vi <= lo + band, vi >= hi - band
-        if low or high:
+        if vi <= lo + band or vi >= hi - band:  # (most rows are far from both limits)
             if vi < lo or vi > hi:
                 return None
-            _append_names(out, name, low, high)
+            _append_names(out, name, vi <= lo + band, vi >= hi - band)
     return tuple(out)
 
 
@@ -490,11 +489,19 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     finiteness reduction over the stack's data and one check of the limits' stack."""
     n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
     ws = []
+    ndarray = np.ndarray
     for lev, (a_shape, b_shape), A_k, b_k in zip(
         problem.levels, stack.shapes, stack.A, stack.b, strict=True
     ):
         A, b = lev.A, lev.b
-        if not (_exact(A, a_shape) and _exact(b, b_shape)):
+        if not (  # _exact(A, a_shape) and _exact(b, b_shape), inlined (the hot loop)
+            type(A) is ndarray
+            and A.dtype is _F64
+            and A.shape == a_shape
+            and type(b) is ndarray
+            and b.dtype is _F64
+            and b.shape == b_shape
+        ):
             return None
         w = float(lev.weight)
         if not (w >= 0.0 and w < math.inf):

@@ -159,7 +159,7 @@ class HierarchicalSolver:
                 checked.A,
                 checked.b,
                 checked.weights,
-                self.priorities == "strict",
+                strict,
                 stack,
             )
             if x is not None:  # (finite) every row's value at x: the levels', then G0's
