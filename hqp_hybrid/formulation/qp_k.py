@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from hqp_hybrid.bounds import Bounds
-from hqp_hybrid.formulation.base import Dims, Formulation, TickProblem, column_norm
+from hqp_hybrid.formulation.base import Dims, Formulation, ModeArrays, TickProblem, column_norm
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities
 from hqp_hybrid.qp import Problem
@@ -33,20 +33,32 @@ from hqp_hybrid.state import RobotState
 class KTick(TickProblem):
     """QP-K's problem of one tick: x = τ; the normal force −νᵀ W (τ − h)."""
 
-    __slots__ = ("_a_n", "_nu_Wh", "contact", "qp", "scale_unit")
+    __slots__ = ("_a_n", "_a_row", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
 
-    def __init__(self, qp: Problem, a_n: np.ndarray | None, nu_Wh: float, unit: float) -> None:
+    def __init__(
+        self,
+        qp: Problem,
+        a_n: np.ndarray | None,
+        nu_Wh: float,
+        unit: float,
+        names: tuple[str, ...] | None = None,
+    ) -> None:
         self.qp = qp
         self.contact = a_n is not None
         self._a_n = a_n
+        self._a_row = None if a_n is None else a_n[0]
         self._nu_Wh = nu_Wh
         self.scale_unit = unit
+        self._names = names
 
     def torque_of(self, x: np.ndarray) -> np.ndarray:
         return x[:-1].copy()
 
     def force_of(self, x: np.ndarray) -> float:
-        return 0.0 if self._a_n is None else float(self._nu_Wh - self._a_n[0] @ x)
+        return 0.0 if self._a_row is None else self._nu_Wh - float(self._a_row @ x)
+
+    def level_names(self) -> tuple[str, ...]:
+        return super().level_names() if self._names is None else self._names
 
     def x_of(self, tau: np.ndarray) -> np.ndarray:
         return np.append(tau, self.scale_unit)
@@ -62,12 +74,33 @@ class QPK(Formulation):
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
         self._eye = np.eye(n)
-        self._no_rows = np.zeros((0, n + 1))
-        self._scale_row = np.zeros((1, n + 1))
-        self._scale_row[0, n] = 1.0
-        self._scale_row.flags.writeable = False
-        self._s_lo = np.zeros(1)
         self._s_names = [("s_min", "")]
+        self._modes: dict[bool, ModeArrays] = {}
+        # [W h, W] by one Cholesky solve in place (column-major: its first n + 1 columns are
+        # the right-hand side [J h, J]), then the motion level and the normal row in one
+        # product: Qᵀ [W h, W, w_p − w_d, W h + w_d − c_t S_p F_c] with Q = [T, ν]
+        # (Formulation.task_basis) is [·, A_motion, b_motion] on its first rows and
+        # [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the scale's column then divided by −c
+        self._motion_in = np.zeros((m, n + 3), order="F")
+        self._jjt = np.zeros((m, m))  # J Jᵀ, factored in place each tick
+        self._motion_out: dict[bool, np.ndarray] = {}
+        for contact in (False, True):
+            dims = self.dims(contact)
+            # the hard rows: the contact row (also the force level's matrix), then q̈'s
+            C = np.zeros((dims.n_ineq, n + 1))
+            rows = dims.level_rows["motion"]
+            out = self._motion_out[contact] = np.zeros((m, n + 3))
+            arrays = ModeArrays(
+                self,
+                dims,
+                C=C,
+                views={"motion": out[:rows, 1 : n + 2], **({"force": C[:1]} if contact else {})},
+                target_views={"motion": out[:rows, n + 2]},
+            )
+            arrays.A["scale"][0, n] = 1.0
+            arrays.A["scale"].flags.writeable = False
+            arrays.lb[n] = 0.0
+            self._modes[contact] = arrays
 
     def dims(self, contact: bool) -> Dims:
         rows = {"force": 1 if contact else 0, "motion": self.m - 1 if contact else self.m}
@@ -79,62 +112,65 @@ class QPK(Formulation):
     def build(self, state: RobotState, ref: Reference, bounds: Bounds) -> KTick:
         n = self.n
         J = state.J
-        _, W, info = lapack.dposv(J @ J.T, J)  # W = (J Jᵀ)⁻¹ J by a Cholesky solve
+        task = self._motion_in  # (W h, W = (J Jᵀ)⁻¹ J, w_p − w_d, target), column-major
+        np.dot(J, state.h, out=task[:, 0])
+        task[:, 1 : n + 1] = J
+        JJt = self._jjt
+        np.dot(J, J.T, out=JJt)
+        # (J Jᵀ is symmetric: its transpose is the column-major matrix the solve takes as is;
+        # the arguments: a, b, lower, overwrite_a, overwrite_b)
+        _, _, info = lapack.dposv(JJt.T, task[:, : n + 1], 0, 1, 1)
         if info != 0:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
-        Wh = W @ state.h
-        levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        rows_c: list[np.ndarray] = []
-        lo: list[float | np.ndarray] = []
-        hi: list[float | np.ndarray] = []
-        names: list[tuple[str, str]] = []
-        a_n, nu_Wh = None, 0.0
-        if ref.normal is not None:
-            a_n = np.zeros((1, n + 1))
-            a_n[0, :n] = ref.nu @ W
-            nu_Wh = float(ref.nu @ Wh)
-            levels["force"] = (a_n, np.array([nu_Wh - ref.f_star]))
-            rows_c.append(a_n)
-            lo.append(nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force))
-            hi.append(nu_Wh)
-            names.append(("f_max", "f_n>=0"))  # νᵀWτ low: pushing hard; high: pulling
-        Tt = ref.T.T
-        motion = np.empty((Tt.shape[0], n + 1))
-        motion[:, :n] = Tt @ W
+        Wh, W = task[:, 0], task[:, 1 : n + 1]
+        contact = ref.normal is not None
+        arrays = self._modes[contact]
+        A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
-        column = Tt @ (ref.w_p - ref.damping)
+        np.subtract(ref.w_p, ref.damping, out=task[:, n + 1])
+        target = task[:, n + 2]
+        np.add(Wh, ref.damping, out=target)
+        target -= ref.compensation
+        out = self._motion_out[contact]
+        np.dot(self.task_basis(ref).T, task, out=out)
+        a_n, nu_Wh = None, 0.0
+        if contact:
+            a_n = A["force"]  # = C[:1], the contact row νᵀ W
+            a_n[0, :n] = out[-1, 1 : n + 1]
+            nu_Wh = float(out[-1, 0])
+            b["force"][0] = nu_Wh - ref.f_star
+            l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
+            u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
+        column = A["motion"][:, n]
         unit = column_norm(column)
-        motion[:, n] = column / -unit
-        levels["motion"] = (motion, Tt @ (Wh + ref.damping - ref.compensation))
-        levels["scale"] = (self._scale_row, np.array([unit]))
+        np.divide(column, -unit, out=column)
+        b["scale"][0] = unit
         if n > self.m:
-            N_K = np.zeros((n, n + 1))
-            N_K[:, :n] = self._eye - J.T @ W  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
-            levels["posture"] = (N_K, N_K[:, :n] @ (state.h + ref.posture))
+            N_K = A["posture"][:, :n]
+            np.subtract(self._eye, J.T @ W, out=N_K)  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
+            np.dot(N_K, state.h + ref.posture, out=b["posture"])
         if self.qdd_limits:
             offset = state.M_inv @ (state.h - J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
-            rows = np.zeros((n, n + 1))
-            rows[:, :n] = state.M_inv
-            rows_c.append(rows)
-            lo.append(bounds.qdd_lo + offset)
-            hi.append(bounds.qdd_hi + offset)
-            names.extend(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
-        if not rows_c:
-            C, c_lo, c_hi = self._no_rows, self._no_limits, self._no_limits
-        elif len(rows_c) == 1 and not self.qdd_limits:  # the contact row alone
-            C, c_lo, c_hi = rows_c[0], np.array(lo), np.array(hi)
-        else:
-            C, c_lo, c_hi = np.vstack(rows_c), np.hstack(lo), np.hstack(hi)
-        qp = Problem(
-            levels=self.ordered(levels),
-            E=self._no_rows,
-            e=self._no_limits,
-            C=C,
-            l=c_lo,
-            u=c_hi,
-            lb=np.concatenate((bounds.tau_lo, self._s_lo)),
-            ub=np.concatenate((bounds.tau_hi, (unit,))),
-            ineq_names=names,
-            bound_names=bounds.tau_pairs + self._s_names,
-        )
-        return KTick(qp, a_n, nu_Wh, unit)
+            k = 1 if contact else 0
+            C[k:, :n] = state.M_inv
+            np.add(bounds.qdd_lo, offset, out=l[k:])
+            np.add(bounds.qdd_hi, offset, out=u[k:])
+        if not arrays.same_bounds(bounds):
+            arrays.lb[:n] = bounds.tau_lo
+            arrays.ub[:n] = bounds.tau_hi
+        arrays.ub[n] = unit
+        qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
+        return KTick(qp, a_n, nu_Wh, unit, arrays.names)
+
+    def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in free mode: the q̈ rows, then the bounds of τ and s."""
+        return self._qdd_names(bounds), bounds.tau_pairs + self._s_names
+
+    def _names_contact(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """Row names in contact: the contact row and the q̈ rows, then the bounds of τ and s."""
+        return [("f_max", "f_n>=0"), *self._qdd_names(bounds)], bounds.tau_pairs + self._s_names
+
+    def _qdd_names(self, bounds: Bounds) -> list[tuple[str, str]]:
+        if not self.qdd_limits:
+            return []
+        return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))

@@ -18,12 +18,26 @@ scaled by ``1 + |row value|`` (relative for large values, absolute near 0).
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
 from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
+
+_F64 = np.dtype(np.float64)
+_SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
+_ALL, _LE = np.logical_and.reduce, np.less_equal
+
+
+_ISFINITE = np.isfinite
+
+
+def finite(arr: FloatArray) -> bool:
+    """Every entry of ``arr`` is finite (an entrywise test: no sum that could overflow or
+    warn)."""
+    return bool(_ALL(_ISFINITE(arr), None))
 
 
 class HardRows:
@@ -69,7 +83,11 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
 def at_limits(x: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
     """Masks of the rows of G0 at their lower and at their upper limit at x:
     |G0_i x − limit| ≤ tol · (1 + |G0_i x|)."""
-    v = np.dot(hard.G0, x)
+    return limit_masks(np.dot(hard.G0, x), hard, tol)
+
+
+def limit_masks(v: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`at_limits` from the row values v = G0 x."""
     band = np.abs(v)
     band += 1.0
     band *= tol
@@ -91,29 +109,61 @@ def active_rows(
     return row_names(at_lo, at_hi, names)
 
 
-def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
-    """The names of the sides in the masks (see :func:`active_rows`)."""
-    rows = np.flatnonzero(at_hi | at_lo)
-    if not rows.size:
-        return ()
+def names_within(
+    v: FloatArray, hard: HardRows, tol: float, names: Sequence[RowName]
+) -> tuple[str, ...] | None:
+    """:func:`row_names` of the rows at a limit at the row values v = G0 x (the test of
+    :func:`at_limits`), or None when some row leaves its limits, exactly (no tolerance: a
+    point beyond a limit by rounding is out).
+
+    A row beyond a limit is within ``tol`` of it on that side too, so only the rows at a
+    limit are compared exactly. One pass over plain floats (a few dozen rows: cheaper than
+    the array operations, and the same IEEE arithmetic).
+    """
+    out: list[str] = []
+    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), names, strict=True)
+    for vi, lo, hi, name in values:
+        band = tol * (1.0 + abs(vi))
+        if vi <= lo + band or vi >= hi - band:  # (most rows are far from both limits)
+            if vi < lo or vi > hi:
+                return None
+            _append_names(out, name, vi <= lo + band, vi >= hi - band)
+    return tuple(out)
+
+
+def row_names(
+    at_lo: FloatArray | Sequence[bool],
+    at_hi: FloatArray | Sequence[bool],
+    names: Sequence[RowName],
+    rows: Sequence[int] | None = None,
+) -> tuple[str, ...]:
+    """The names of the sides in the masks (see :func:`active_rows`); ``rows``: the rows in
+    either mask, if known."""
+    if rows is None:
+        rows = (at_hi | at_lo).nonzero()[0].tolist()
     out: list[str] = []
     for i in rows:
-        name = names[i]
-        if isinstance(name, tuple):
-            if at_lo[i] and name[0]:
-                out.append(name[0])
-            if at_hi[i] and name[1] and not (at_lo[i] and name[1] == name[0]):
-                out.append(name[1])
-        elif name:
-            out.append(name)
+        _append_names(out, names[i], bool(at_lo[i]), bool(at_hi[i]))
     return tuple(out)
+
+
+def _append_names(out: list[str], name: RowName, lo: bool, hi: bool) -> None:
+    """Append the names of a row's sides at a limit (``lo``, ``hi``) to ``out``."""
+    if isinstance(name, tuple):
+        if lo and name[0]:
+            out.append(name[0])
+        if hi and name[1] and not (lo and name[1] == name[0]):
+            out.append(name[1])
+    elif name:
+        out.append(name)
 
 
 class Checked(NamedTuple):
     """A problem converted to float arrays of the solver's dimensions.
 
     ``bad`` is ``None`` for usable data, else a message naming the offending field.
-    Arrays may be the caller's own or shared read-only constants: never write to them.
+    Arrays may be the caller's own, shared read-only constants or views of a solver's
+    :class:`Stack`: never write to them.
     """
 
     A: tuple[FloatArray, ...]
@@ -185,8 +235,144 @@ class _Field:
         return f"levels[{self.k}].{self.part} ({self.name!r})"
 
 
+class Stack:
+    """A solver's copy of one problem's data, in buffers allocated once.
+
+    One flat array holds the stacked rows ``[E; A_1; …; A_L]``, the hard rows ``G0 = [C; I]``
+    (see :class:`HardRows`) right below them, and the targets ``[e; b_1; …; b_L]``, so that
+    one reduction tells whether every matrix and target is finite, the unconstrained step
+    reads the stacked rows as they are, and one product gives every row's value at a point.
+    The limits ``[l, lb; u, ub]`` are one (2, p + N) array. Every view below is refilled by
+    each :func:`validate` given this stack.
+
+    Args:
+        n_var: N.
+        level_rows: Rows of each level.
+        n_eq: Rows of E.
+        n_ineq: Rows p of C.
+
+    Attributes:
+        data: The flat array (the identity block of G0 and N zeros included: finite).
+        ones: As many ones (``data``'s sum is one product).
+        rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
+        products: ``[rows; G0]``, one matrix.
+        E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
+        starts: First row of each level in ``rows``.
+        live: The levels with rows.
+        shapes: The shapes of each level's A and b.
+        augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` (a view of
+            ``data``) with S = ``rows`` and D = I on the rows of the last level with rows, 0
+            on the others (the strict equality-first step,
+            :func:`~hqp_hybrid.qp.unconstrained.kkt_solution`, writes S in).
+        G0, limits, row_norms: The hard rows, their limits and norms.
+        hard: The :class:`HardRows` of these three.
+    """
+
+    __slots__ = (
+        "A",
+        "E",
+        "G0",
+        "_weights",
+        "augmented",
+        "augmented_rhs",
+        "b",
+        "data",
+        "e",
+        "hard",
+        "level_rows",
+        "limits",
+        "live",
+        "n_eq",
+        "n_ineq",
+        "n_var",
+        "ones",
+        "products",
+        "rhs",
+        "row_norms",
+        "rows",
+        "shapes",
+        "starts",
+    )
+
+    def __init__(self, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int) -> None:
+        self.n_var, self.n_eq, self.n_ineq = n_var, n_eq, n_ineq
+        self.level_rows = tuple(level_rows)
+        n_rows = n_eq + sum(self.level_rows)
+        m = n_ineq + n_var
+        end_g0 = (n_rows + m) * n_var
+        # (then N zeros: [rhs; 0] is the augmented system's right-hand side as it is)
+        self.data = np.zeros(end_g0 + n_rows + n_var)
+        self.products = self.data[:end_g0].reshape(n_rows + m, n_var)
+        self.rows = self.products[:n_rows]
+        self.G0 = self.products[n_rows:]
+        self.rhs = self.data[end_g0 : end_g0 + n_rows]
+        self.augmented_rhs = self.data[end_g0:]
+        self.ones = np.ones(self.data.shape[0])
+        self.G0[n_ineq:] = np.eye(n_var)
+        self.limits = np.empty((2, m))
+        self.row_norms = np.ones(m)
+        self.hard = HardRows(self.G0, self.limits, self.row_norms)
+        self.E, self.e = self.rows[:n_eq], self.rhs[:n_eq]
+        starts, start = [], n_eq
+        for r in self.level_rows:
+            starts.append(start)
+            start += r
+        self.starts = tuple(starts)
+        self.A = tuple(self.rows[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
+        self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
+        self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
+        self.shapes = tuple(((r, n_var), (r,)) for r in self.level_rows)
+        self._weights: tuple[tuple[float, ...], FloatArray] | None = None
+        # the strict equality-first step's augmented system (its constant blocks made here)
+        self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
+        if self.live:
+            last = self.live[-1]
+            first = starts[last]
+            for i in range(first, first + self.level_rows[last]):
+                self.augmented[i, i] = 1.0
+
+    def row_weights(self, weights: tuple[float, ...]) -> FloatArray:
+        """Each level row's weight (the level's), rows of E left out; made again only when
+        the weights change."""
+        if self._weights is None or self._weights[0] != weights:
+            per_row = np.repeat(np.asarray(weights, dtype=float), self.level_rows)
+            self._weights = (weights, per_row)
+        return self._weights[1]
+
+    def fill(self, checked: Checked) -> Checked:
+        """Copy usable ``checked`` data in; the same data with A, b, E, e as views of it."""
+        for A_k, b_k, A, b in zip(self.A, self.b, checked.A, checked.b, strict=True):
+            A_k[...] = A
+            b_k[...] = b
+        self.E[...] = checked.E
+        self.e[...] = checked.e
+        self._fill_hard(checked.C, checked.l, checked.u, checked.lb, checked.ub)
+        return checked._replace(A=self.A, b=self.b, E=self.E, e=self.e)
+
+    def _fill_hard(
+        self,
+        C: FloatArray,
+        l: FloatArray,  # noqa: E741
+        u: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+    ) -> None:
+        p, limits = self.n_ineq, self.limits
+        if p:
+            self.G0[:p] = C
+            limits[0, :p] = l
+            limits[1, :p] = u
+        limits[0, p:] = lb
+        limits[1, p:] = ub
+
+
 def validate(
-    problem: Problem, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int
+    problem: Problem,
+    n_var: int,
+    level_rows: Sequence[int],
+    n_eq: int,
+    n_ineq: int,
+    stack: Stack | None = None,
 ) -> Checked:
     """Check shapes (``ValueError``) and values (``Checked.bad``) of one tick's problem.
 
@@ -196,6 +382,8 @@ def validate(
         level_rows: Row count of each level, fixed at construction.
         n_eq: Rows of E.
         n_ineq: Rows of C.
+        stack: A :class:`Stack` of these dimensions to copy usable data into; then the
+            returned A, b, E and e are views of it (the same numbers).
     """
     levels = problem.levels
     if len(levels) != len(level_rows):
@@ -203,6 +391,12 @@ def validate(
             f"problem.levels has {len(levels)} levels, the solver was built with "
             f"level_rows={list(level_rows)}"
         )
+    if stack is not None:
+        fast = _validate_into(problem, stack)
+        if fast is not None:
+            return fast
+        checked = validate(problem, n_var, level_rows, n_eq, n_ineq)
+        return checked if checked.bad is not None else stack.fill(checked)
     fast = _validate_fast(problem, n_var, level_rows, n_eq, n_ineq)
     if fast is not None:
         return fast
@@ -224,11 +418,6 @@ def validate(
         raise ValueError(f"bound_names has {len(problem.bound_names)} names, expected {n_var}")
     bad = _bad_values(As, bs, ws, levels, E, e, C, l, u, lb, ub)
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, bad)
-
-
-_F64 = np.dtype(np.float64)
-_SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
-_ALL, _LE = np.logical_and.reduce, np.less_equal
 
 
 def _exact(value: object, shape: tuple[int, ...]) -> bool:
@@ -292,6 +481,68 @@ def _validate_fast(
         if lo.size and not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
             return None
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, None)
+
+
+def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
+    """:func:`_validate_fast` copying the data into ``stack`` as it goes: the same cases are
+    accepted (the same answer otherwise: ``None``, left to the full path), with one
+    finiteness reduction over the stack's data and one check of the limits' stack."""
+    n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
+    ws = []
+    ndarray = np.ndarray
+    for lev, (a_shape, b_shape), A_k, b_k in zip(
+        problem.levels, stack.shapes, stack.A, stack.b, strict=True
+    ):
+        A, b = lev.A, lev.b
+        if not (  # _exact(A, a_shape) and _exact(b, b_shape), inlined (the hot loop)
+            type(A) is ndarray
+            and A.dtype is _F64
+            and A.shape == a_shape
+            and type(b) is ndarray
+            and b.dtype is _F64
+            and b.shape == b_shape
+        ):
+            return None
+        w = float(lev.weight)
+        if not (w >= 0.0 and w < math.inf):
+            return None
+        A_k[...] = A
+        b_k[...] = b
+        ws.append(w)
+    E, e, C = problem.E, problem.e, problem.C
+    if not (E is None and e is None and n_eq == 0):
+        if not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
+            return None
+        if n_eq:
+            stack.E[...] = E
+            stack.e[...] = e
+    if C is None and n_ineq == 0:
+        C = constant((0, n_var), 0.0)
+    elif not _exact(C, (n_ineq, n_var)):
+        return None
+    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
+    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
+        if value is not None and not _exact(value, (rows,)):
+            return None
+    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+        return None
+    if problem.bound_names is not None and len(problem.bound_names) != n_var:
+        return None
+    l = constant((n_ineq,), -np.inf) if l is None else l  # noqa: E741
+    u = constant((n_ineq,), np.inf) if u is None else u
+    lb = constant((n_var,), -np.inf) if lb is None else lb
+    ub = constant((n_var,), np.inf) if ub is None else ub
+    stack._fill_hard(C, l, u, lb, ub)
+    # one sum for every matrix and target (a product with ones): NaN and ±inf propagate into
+    # it (as in _validate_fast, an overflow of huge data counts too, and the full path decides)
+    if not math.isfinite(np.dot(stack.data, stack.ones)):
+        return None
+    # every lower limit ≤ its upper one (NaN fails every comparison: NaN limits too), then
+    # none +inf (lower) or −inf (upper); over plain floats, cheaper for a few dozen rows
+    lo, hi = stack.hard.lo0.tolist(), stack.hard.hi0.tolist()
+    if not (all(map(operator.le, lo, hi)) and max(lo) < math.inf and min(hi) > -math.inf):
+        return None
+    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
 
 
 def _finite(arr: FloatArray) -> bool:

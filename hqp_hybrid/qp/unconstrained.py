@@ -17,9 +17,12 @@ nothing binds cost a few SVDs instead of one QP per level.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import lapack
 
+from hqp_hybrid.qp.guards import Stack, finite
 from hqp_hybrid.qp.linalg import rank, svd
 from hqp_hybrid.qp.problem import FloatArray
 
@@ -47,6 +50,7 @@ def kkt_solution(
     b: tuple[FloatArray, ...],
     weights: tuple[float, ...],
     strict: bool,
+    stack: Stack | None = None,
 ) -> FloatArray | None:
     """The same point from one KKT solve (LU), when the hierarchy is regular.
 
@@ -60,36 +64,78 @@ def kkt_solution(
     Weighted: the same system with Σ w_k A_kᵀ A_k and R = E. Returns None when that matrix is
     singular (levels in conflict or x not determined): :func:`equality_solution` then runs
     the SVD recursion, which handles every case.
+
+    ``stack``: the same data in a :class:`~hqp_hybrid.qp.guards.Stack` (E, A, b are its
+    views). Strict, the system is then solved in its augmented form, with the stacked rows
+    S = [R; A_L] and targets s = [r; b_L] as they are and D = diag(0, I) (I on A_L's rows):
+
+        [ D   S ] [y]   [s]
+        [ Sᵀ  0 ] [x] = [0]
+
+    whose rows on A_L give y_L = b_L − A_L x, so that Sᵀ y = 0 is A_Lᵀ A_L x + Rᵀ y_R = A_Lᵀ b_L:
+    the same x (and λ = y_R), the same singular cases, and no A_Lᵀ A_L to form.
     """
-    levels = [k for k in range(len(A)) if A[k].shape[0]]
+    if stack is not None and strict:
+        return _augmented_solution(stack)
+    levels = stack.live if stack is not None else [k for k in range(len(A)) if A[k].shape[0]]
     if not levels:
         return None
     if strict:
         last = levels[-1]
         H = A[last].T @ A[last]
         g = A[last].T @ b[last]
-        R = [E] + [A[k] for k in levels[:-1]]
-        r = [e] + [b[k] for k in levels[:-1]]
+        if stack is not None:  # [E; A_1; …; A_{L−1}] are the rows above the last level's
+            end = stack.starts[last]
+            R, r = stack.rows[:end], stack.rhs[:end]
+        else:
+            R = np.vstack([E] + [A[k] for k in levels[:-1]])
+            r = np.concatenate([e] + [b[k] for k in levels[:-1]])
+    elif stack is not None:  # Σ w_k A_kᵀ A_k = Lᵀ W L over the stacked level rows L
+        L, b_L = stack.rows[stack.n_eq :], stack.rhs[stack.n_eq :]
+        WL = L * stack.row_weights(weights)[:, None]
+        H = L.T @ WL
+        g = WL.T @ b_L
+        R, r = E, e
     else:
         H = sum(weights[k] * (A[k].T @ A[k]) for k in levels)
         g = sum(weights[k] * (A[k].T @ b[k]) for k in levels)
-        R, r = [E], [e]
-    R = np.vstack(R)
+        R, r = E, e
     n, p = H.shape[0], R.shape[0]
     K = np.zeros((n + p, n + p))
     K[:n, :n] = H
     K[:n, n:] = R.T
     K[n:, :n] = R
-    rhs = np.concatenate([g, *r])
+    rhs = np.empty(n + p)
+    rhs[:n] = g
+    rhs[n:] = r
+    x = _solve(K, rhs, 0)
+    return None if x is None else x[:n]
+
+
+def _augmented_solution(stack: Stack) -> FloatArray | None:
+    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form."""
+    if not stack.live:
+        return None
+    K = stack.augmented
+    S = stack.rows
+    p = S.shape[0]
+    K[:p, p:] = S
+    K[p:, :p] = S.T
+    return _solve(K, stack.augmented_rhs, p)
+
+
+def _solve(K: FloatArray, rhs: FloatArray, skip: int) -> FloatArray | None:
+    """The solution of K z = rhs from one LU, without its first ``skip`` entries; None when K is
+    (nearly) singular or the solution is not finite."""
     lu, _, sol, info = lapack.dgesv(K, rhs)
     if info != 0:
         return None
-    pivots = np.abs(lu.diagonal())
-    if pivots.min() <= _PIVOT_TOL * pivots.max():  # (nearly) singular: dependent rows
+    pivots = np.abs(lu.diagonal()).tolist()  # (a few dozen: plain floats are cheaper)
+    if min(pivots) <= _PIVOT_TOL * max(pivots):  # (nearly) singular: dependent rows
         return None
-    if not np.isfinite(sol).all():
+    if not all(map(math.isfinite, sol.tolist())):
         return None
-    return sol[:n]
+    return sol[skip:]
 
 
 def equality_solution(
@@ -99,12 +145,15 @@ def equality_solution(
     b: tuple[FloatArray, ...],
     weights: tuple[float, ...],
     strict: bool,
+    stack: Stack | None = None,
 ) -> FloatArray | None:
-    """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality.
+    """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality,
+    finite.
 
-    Returns None when a factorisation fails (the caller then runs the full cascade).
+    Returns None when a factorisation fails or x is not finite (the caller then runs the full
+    cascade). ``stack``: the same data stacked (see :func:`kkt_solution`).
     """
-    x = kkt_solution(E, e, A, b, weights, strict)
+    x = kkt_solution(E, e, A, b, weights, strict, stack)
     if x is not None:
         return x
     n = A[0].shape[1] if A else E.shape[1]
@@ -129,17 +178,18 @@ def equality_solution(
             x = x + Z @ z
             if Z_next is not None:
                 Z = Z @ Z_next
-        return x
+        return x if finite(x) else None
     rows = [np.sqrt(w) * (Ak @ Z) for Ak, w in zip(A, weights, strict=True) if Ak.shape[0]]
     rhs = [
         np.sqrt(w) * (bk - Ak @ x) for Ak, bk, w in zip(A, b, weights, strict=True) if Ak.shape[0]
     ]
     if not rows or Z.shape[1] == 0:
-        return x
+        return x if finite(x) else None
     out = _lstsq_null(np.vstack(rows), np.concatenate(rhs), False)
     if out is None:
         return None
-    return x + Z @ out[0]
+    x = x + Z @ out[0]
+    return x if finite(x) else None
 
 
 def satisfies(
