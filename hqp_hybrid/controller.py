@@ -262,7 +262,9 @@ class HybridController:
 
     @property
     def last_problem(self) -> TickProblem | None:
-        """The last tick's QP problem (None on a fast-path, clipped or safe tick)."""
+        """The last tick's QP problem (None on a fast-path, clipped or safe tick). Its arrays are
+        the formulation's buffers, filled again by the next tick in the same contact mode: copy
+        what must outlive the tick."""
         return None if self._qp_path is None else self._qp_path.last_problem
 
     @property
