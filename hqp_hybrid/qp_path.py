@@ -22,7 +22,8 @@ RESTING: tuple[str, ...] = ("motion", "force", "scale", "posture")
 
 
 class QPPath:
-    """One hierarchical solver per contact mode, built once, and the decoding of its answer.
+    """One hierarchical solver per contact mode (and, with strict priorities, one for contact mode
+    in the :data:`RESTING` order), built once, and the decoding of their answers.
 
     Args:
         formulation: The law's QP formulation.
@@ -55,9 +56,9 @@ class QPPath:
         # tool that must rest on the surface (see command)
         self._resting: HierarchicalSolver | None = None
         if not formulation.weighted:
-            rows = formulation.dims(True).level_rows
-            self._resting_order = tuple(name for name in RESTING if name in rows)
             dims = formulation.dims(True)
+            rows = dims.level_rows
+            self._resting_order = tuple(name for name in RESTING if name in rows)
             self._resting = HierarchicalSolver(
                 n_var=dims.n_var,
                 level_rows=[rows[name] for name in self._resting_order],
@@ -74,11 +75,13 @@ class QPPath:
         """This tick's command from the QP (or the closed form, when it is the QP's optimum).
 
         ``letting_go``: the target force is at or below the contact's release level (a lift,
-        a retreat). In contact, when the QP cannot meet the motion level even at rest (s = 0:
-        the arm cannot hold its own weight within the torque limits), the QP's answer is a
+        a retreat). In contact, when the strict QP cannot meet the motion level even at rest
+        (s = 0: the arm cannot hold its own weight within the torque limits), its answer is a
         zero-force point that lets the tool leave the surface only for the arm to fall back
-        onto it; the clipped closed form is sent instead (fault ``"motion_level"``), which
-        leaves the tool resting on the surface, as the arm can do."""
+        onto it. The tick is then solved again in the order :data:`RESTING` (the motion above
+        the force): the least normal force (N) with which the arm holds its motion, so that
+        the tool rests on the surface (fault ``"motion_level"``, the force level reported
+        short)."""
         self.last_problem = self.last_solution = None
         if self.options.fast_path and self._closed_form_fits(tick):
             return tick.command(tick.closed_form, self.backend, "fast_path", tick.ref.f_star)

@@ -484,7 +484,7 @@ def _validate_fast(
 
 
 def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
-    """:func:`_validate_fast` copying the data into ``stack`` as it goes: the same cases are
+    """``_validate_fast`` copying the data into ``stack`` as it goes: the same cases are
     accepted (the same answer otherwise: ``None``, left to the full path), with one
     finiteness reduction over the stack's data and one check of the limits' stack."""
     n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
