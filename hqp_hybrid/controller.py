@@ -450,7 +450,6 @@ class HybridController:
                 self._sensing.contact_threshold(self.contact.base_threshold)
             )
         in_contact = self.contact.update(f_n)
-        self._flags = ()
         if self._resume and self._loss is not None:  # resume from the measured force
             self._loss.start_ramp(f_n)
         self._resume = False

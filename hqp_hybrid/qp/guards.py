@@ -28,10 +28,7 @@ from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
 
 _F64 = np.dtype(np.float64)
 _SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
-_ALL, _LE = np.logical_and.reduce, np.less_equal
-
-
-_ISFINITE = np.isfinite
+_ALL, _LE, _ISFINITE = np.logical_and.reduce, np.less_equal, np.isfinite
 
 
 def finite(arr: FloatArray) -> bool:
@@ -83,30 +80,11 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
 def at_limits(x: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
     """Masks of the rows of G0 at their lower and at their upper limit at x:
     |G0_i x − limit| ≤ tol · (1 + |G0_i x|)."""
-    return limit_masks(np.dot(hard.G0, x), hard, tol)
-
-
-def limit_masks(v: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
-    """:func:`at_limits` from the row values v = G0 x."""
+    v = np.dot(hard.G0, x)
     band = np.abs(v)
     band += 1.0
     band *= tol
     return v <= hard.lo0 + band, v >= hard.hi0 - band
-
-
-def active_rows(
-    x: FloatArray, hard: HardRows, names: Sequence[RowName], tol: float
-) -> tuple[str, ...]:
-    """Names of the rows of G0 at a limit at x (see :func:`at_limits`).
-
-    A :data:`hqp_hybrid.qp.problem.RowName` pair ``(lower, upper)`` reports the side that binds;
-    a plain name is reported once whichever side binds. An empty name is never reported (a side
-    that is not a limit, e.g. the motion scale at 1).
-    """
-    if hard.G0.shape[0] == 0:
-        return ()
-    at_lo, at_hi = at_limits(x, hard, tol)
-    return row_names(at_lo, at_hi, names)
 
 
 def names_within(
@@ -131,16 +109,14 @@ def names_within(
     return tuple(out)
 
 
-def row_names(
-    at_lo: FloatArray | Sequence[bool],
-    at_hi: FloatArray | Sequence[bool],
-    names: Sequence[RowName],
-    rows: Sequence[int] | None = None,
-) -> tuple[str, ...]:
-    """The names of the sides in the masks (see :func:`active_rows`); ``rows``: the rows in
-    either mask, if known."""
-    if rows is None:
-        rows = (at_hi | at_lo).nonzero()[0].tolist()
+def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
+    """The names of the sides in the masks (from :func:`at_limits`).
+
+    A :data:`hqp_hybrid.qp.problem.RowName` pair ``(lower, upper)`` reports the side that binds;
+    a plain name is reported once whichever side binds. An empty name is never reported (a side
+    that is not a limit, e.g. the motion scale at 1).
+    """
+    rows = (at_hi | at_lo).nonzero()[0].tolist()
     out: list[str] = []
     for i in rows:
         _append_names(out, names[i], bool(at_lo[i]), bool(at_hi[i]))
@@ -462,25 +438,39 @@ def _validate_fast(
         return None
     else:
         total += _SUM(C, None)
-    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
-    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
-        if value is not None and not _exact(value, (rows,)):
-            return None
     if not math.isfinite(total):
         return None
-    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+    limits = _exact_limits(problem, n_var, n_ineq)
+    if limits is None:
         return None
-    if problem.bound_names is not None and len(problem.bound_names) != n_var:
-        return None
-    l = constant((n_ineq,), -np.inf) if l is None else l  # noqa: E741
-    u = constant((n_ineq,), np.inf) if u is None else u
-    lb = constant((n_var,), -np.inf) if lb is None else lb
-    ub = constant((n_var,), np.inf) if ub is None else ub
+    l, u, lb, ub = limits  # noqa: E741
     for lo, hi in ((l, u), (lb, ub)):
         # NaN fails every comparison, so this also catches NaN limits
         if lo.size and not (_ALL(_LE(lo, hi)) and _MAX(lo) < math.inf and _MIN(hi) > -math.inf):
             return None
     return Checked(tuple(As), tuple(bs), tuple(ws), E, e, C, l, u, lb, ub, None)
+
+
+def _exact_limits(
+    problem: Problem, n_var: int, n_ineq: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None:
+    """The fast paths' check of the limits and row names: ``(l, u, lb, ub)``, each already a
+    float64 array of its shape or absent (then ∓inf), with names of the right lengths; None
+    otherwise (left to the full path)."""
+    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
+    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
+        if value is not None and not _exact(value, (rows,)):
+            return None
+    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+        return None
+    if problem.bound_names is not None and len(problem.bound_names) != n_var:
+        return None
+    return (
+        constant((n_ineq,), -np.inf) if l is None else l,
+        constant((n_ineq,), np.inf) if u is None else u,
+        constant((n_var,), -np.inf) if lb is None else lb,
+        constant((n_var,), np.inf) if ub is None else ub,
+    )
 
 
 def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
@@ -520,19 +510,10 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
         C = constant((0, n_var), 0.0)
     elif not _exact(C, (n_ineq, n_var)):
         return None
-    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
-    for value, rows in ((l, n_ineq), (u, n_ineq), (lb, n_var), (ub, n_var)):
-        if value is not None and not _exact(value, (rows,)):
-            return None
-    if problem.ineq_names is not None and len(problem.ineq_names) != n_ineq:
+    limits = _exact_limits(problem, n_var, n_ineq)
+    if limits is None:
         return None
-    if problem.bound_names is not None and len(problem.bound_names) != n_var:
-        return None
-    l = constant((n_ineq,), -np.inf) if l is None else l  # noqa: E741
-    u = constant((n_ineq,), np.inf) if u is None else u
-    lb = constant((n_var,), -np.inf) if lb is None else lb
-    ub = constant((n_var,), np.inf) if ub is None else ub
-    stack._fill_hard(C, l, u, lb, ub)
+    stack._fill_hard(C, *limits)
     # one sum for every matrix and target (a product with ones): NaN and ±inf propagate into
     # it (as in _validate_fast, an overflow of huge data counts too, and the full path decides)
     if not math.isfinite(np.dot(stack.data, stack.ones)):
@@ -542,7 +523,7 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     lo, hi = stack.hard.lo0.tolist(), stack.hard.hi0.tolist()
     if not (all(map(operator.le, lo, hi)) and max(lo) < math.inf and min(hi) > -math.inf):
         return None
-    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
+    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, *limits, None)
 
 
 def _finite(arr: FloatArray) -> bool:

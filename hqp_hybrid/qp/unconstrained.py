@@ -80,16 +80,12 @@ def kkt_solution(
     levels = stack.live if stack is not None else [k for k in range(len(A)) if A[k].shape[0]]
     if not levels:
         return None
-    if strict:
+    if strict:  # (with a stack, solved above in the augmented form)
         last = levels[-1]
         H = A[last].T @ A[last]
         g = A[last].T @ b[last]
-        if stack is not None:  # [E; A_1; …; A_{L−1}] are the rows above the last level's
-            end = stack.starts[last]
-            R, r = stack.rows[:end], stack.rhs[:end]
-        else:
-            R = np.vstack([E] + [A[k] for k in levels[:-1]])
-            r = np.concatenate([e] + [b[k] for k in levels[:-1]])
+        R = np.vstack([E] + [A[k] for k in levels[:-1]])
+        r = np.concatenate([e] + [b[k] for k in levels[:-1]])
     elif stack is not None:  # Σ w_k A_kᵀ A_k = Lᵀ W L over the stacked level rows L
         L, b_L = stack.rows[stack.n_eq :], stack.rhs[stack.n_eq :]
         WL = L * stack.row_weights(weights)[:, None]
