@@ -1,7 +1,8 @@
 """Per-tick cost of HybridController.step on the Panda, and PlaCo's DynamicsSolver as a peer.
 
 Prints median and p99 µs per tick for the closed forms K and D, QP-K and QP-D (strict and
-weighted, fast path on and off, with and without binding torque limits), each QP's ratio to the
+weighted, fast path on and off, with and without binding torque limits; the binding strict tick
+also with the level-by-level cascade instead of DAQP's hierarchical mode), each QP's ratio to the
 closed-form tick of its law measured in the same run, and PlaCo. Run: ``python benchmarks/tick.py``
 (``make bench``). Numbers on a shared 2-core machine are noisy: compare ratios within one run.
 """
@@ -126,13 +127,31 @@ def main() -> None:
                         safety=hh.SafetyOptions(force_fallback=False),
                     )
                     cases[label] = (ctrl, bind_ticks if binding else free_ticks)
+        # the binding tick with the level-by-level cascade instead of DAQP's hierarchical mode
+        cases[f"QP-{law} strict, cascade, fast path off, limits bind"] = (
+            hh.HybridController(
+                robot,
+                table,
+                gains[law],
+                law=law,
+                task="pose",
+                torque_limits=tight,
+                qp=hh.QPOptions(
+                    backend=args.backend,
+                    fast_path=False,
+                    settings=hh.SolverSettings(native=False),
+                ),
+                safety=hh.SafetyOptions(force_fallback=False),
+            ),
+            bind_ticks,
+        )
     timed = time_cases(cases, args.repeat)
     rows = []
     for label, (med, p99, status) in timed.items():
         law = "K" if label.endswith(" K") or label.startswith("QP-K") else "D"
         base = timed[f"closed form {law}"][0]
         backend = "-" if label.startswith("closed form") else args.backend
-        rows.append((label, backend, med, p99, med / base, status))
+        rows.append((label, backend, med, p99, med / base, p99 / base, status))
     base_d = timed["closed form D"][0]
 
     try:
@@ -146,19 +165,23 @@ def main() -> None:
                 placo["median_us"],
                 placo["p99_us"],
                 placo["median_us"] / base_d,
+                placo["p99_us"] / base_d,
                 "-",
             )
         )
     except Exception as exc:  # the peer is optional: say why it is missing
-        rows.append(
-            (f"PlaCo peer unavailable: {exc}", "-", float("nan"), float("nan"), float("nan"), "-")
-        )
+        rows.append((f"PlaCo peer unavailable: {exc}", "-", *[float("nan")] * 4, "-"))
 
     print(f"Panda, pose task, {args.ticks} states × {args.repeat} passes, per step():")
-    print("| case | backend | median µs | p99 µs | × closed form (same law; PlaCo: × D) | status |")
-    print("|---|---|---:|---:|---:|---|")
-    for label, backend, med, p99, ratio, status in rows:
-        print(f"| {label} | {backend} | {med:.1f} | {p99:.1f} | {ratio:.2f} | {status} |")
+    print(
+        "| case | backend | median µs | p99 µs | median × closed form (same law; PlaCo: × D) "
+        "| p99 × closed form's median | status |"
+    )
+    print("|---|---|---:|---:|---:|---:|---|")
+    for label, backend, med, p99, ratio, tail, status in rows:
+        print(
+            f"| {label} | {backend} | {med:.1f} | {p99:.1f} | {ratio:.2f} | {tail:.2f} | {status} |"
+        )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
 
 For every robot × law × task × priorities × installed backend, ≥ 50 random states (half in
 contact) with the fast path off: ‖Δτ‖∞ ≤ 1e-7 · max(1, ‖τ‖∞) against the closed-form controller.
+Each backend's level-by-level cascade is checked, and so are DAQP's hierarchical mode (strict
+priorities) and the equality-first step.
 """
 
 from __future__ import annotations
@@ -29,10 +31,15 @@ def counted(fn, calls):
     return wrapper
 
 
-def make_pair(robot, law, task, priorities, backend, equality_first=True, **kw):
+def make_pair(robot, law, task, priorities, backend, path="eq-first", **kw):
+    """The QP controller (``path``: ``"eq-first"``, the default solver; ``"cascade"``, every
+    level by the backend's QP; ``"native"``, DAQP's hierarchical mode without the
+    equality-first step) and the closed-form one."""
     surface = hh.Sphere(center=(0.0, 0.0, -0.6), radius=0.9)
     common = dict(gains=GAINS, law=law, task=task, **kw)
-    settings = hh.SolverSettings(equality_first=equality_first)  # False: every level by QP
+    settings = hh.SolverSettings(
+        equality_first=path == "eq-first", native=None if path == "eq-first" else path == "native"
+    )
     options = hh.QPOptions(backend=backend, fast_path=False, settings=settings)
     qp = hh.HybridController(
         robot, surface, solver="qp", priorities=priorities, qp=options, **common
@@ -41,6 +48,8 @@ def make_pair(robot, law, task, priorities, backend, equality_first=True, **kw):
     for solver in qp._qp_path.solvers.values():
         for backend_obj in solver._backends:
             backend_obj.solve = counted(backend_obj.solve, qp.backend_calls)
+        if solver._native is not None:
+            solver._native.solve = counted(solver._native.solve, qp.backend_calls)
     cf = hh.HybridController(robot, surface, solver="closed-form", **common)
     return surface, qp, cf
 
@@ -65,19 +74,20 @@ def random_tick(robot, surface, rng, contact: bool, task: str):
 
 
 @pytest.mark.parametrize(
-    "backend, equality_first",
-    [(b, False) for b in backend_names()] + [("daqp", True)],
-    ids=lambda v: v if isinstance(v, str) else ("eq-first" if v else "cascade"),
+    "backend, path",
+    [(b, "cascade") for b in backend_names()] + [("daqp", "native"), ("daqp", "eq-first")],
 )
 @pytest.mark.parametrize("priorities", ["strict", "weighted"])
 @pytest.mark.parametrize("task", ["position", "pose"])
 @pytest.mark.parametrize("law", ["K", "D"])
 @pytest.mark.parametrize("name", ROBOTS)
-def test_qp_equals_closed_form(robots, name, law, task, priorities, backend, equality_first):
-    """Every installed backend runs the full cascade (equality_first=False); the default
-    equality-first step (the active-set start with an empty working set) is checked too."""
+def test_qp_equals_closed_form(robots, name, law, task, priorities, backend, path):
+    """Every installed backend runs the full cascade; DAQP's hierarchical mode and the default
+    equality-first step (the active-set start with an empty working set) are checked too."""
+    if path == "native" and priorities == "weighted":
+        pytest.skip("DAQP's hierarchical mode serves strict priorities only")
     robot = robots[name]
-    surface, qp, cf = make_pair(robot, law, task, priorities, backend, equality_first)
+    surface, qp, cf = make_pair(robot, law, task, priorities, backend, path)
     rng = np.random.default_rng(zlib.crc32(f"{name}{law}{task}{priorities}".encode()))
     checked = 0
     worst = 0.0
@@ -91,7 +101,7 @@ def test_qp_equals_closed_form(robots, name, law, task, priorities, backend, equ
         cmd = qp.step(q, v, wrench, target)
         assert cmd.mode == ref.mode
         assert cmd.status == "qp" and cmd.fault is None, (cmd.status, cmd.fault)
-        if not equality_first:
+        if path != "eq-first":
             assert qp.backend_calls[0] > 0, "the backend's QP did not run"
             qp.backend_calls[0] = 0
         assert cmd.active == () and cmd.degraded == ()

@@ -1,6 +1,7 @@
 """The certified working-set shortcut: it returns the cascade's answer or nothing.
 
-References are independent of the shortcut: the cascade itself (``warm_working_set=False``,
+The shortcut is tried only with DAQP's hierarchical mode off (``native=False``). References are
+independent of the shortcut: the cascade itself (``warm_working_set=False``,
 every level a backend QP) and, for the multipliers, the KKT conditions written out in numpy.
 """
 
@@ -46,9 +47,9 @@ def hard_rows(checked) -> HardRows:
 
 def test_warm_solver_gives_the_cascade_answer_on_a_trajectory():
     rng = np.random.default_rng(21)
-    warm = HierarchicalSolver(N, list(DIMS), n_ineq=P)
+    warm = HierarchicalSolver(N, list(DIMS), n_ineq=P, settings=SolverSettings(native=False))
     cold = HierarchicalSolver(
-        N, list(DIMS), n_ineq=P, settings=SolverSettings(warm_working_set=False)
+        N, list(DIMS), n_ineq=P, settings=SolverSettings(warm_working_set=False, native=False)
     )
     shortcut = 0
     for trial in range(4):
@@ -85,7 +86,7 @@ def kkt_multipliers_exist(levels, x, held_rows, signs) -> bool:
 def test_certified_point_is_the_cascade_optimum_and_wrong_sets_are_refused():
     rng = np.random.default_rng(4)
     cold = HierarchicalSolver(
-        N, list(DIMS), n_ineq=P, settings=SolverSettings(equality_first=False)
+        N, list(DIMS), n_ineq=P, settings=SolverSettings(equality_first=False, native=False)
     )
     checked_sets = refused = 0
     for _ in range(40):
@@ -131,7 +132,7 @@ def test_active_set_rounds_recover_from_a_wrong_guess():
     """With more rounds, a guess one row off leads to the optimal set (add or release)."""
     rng = np.random.default_rng(9)
     cold = HierarchicalSolver(
-        N, list(DIMS), n_ineq=P, settings=SolverSettings(equality_first=False)
+        N, list(DIMS), n_ineq=P, settings=SolverSettings(equality_first=False, native=False)
     )
     recovered = 0
     for _ in range(40):
@@ -182,7 +183,7 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
     table = hh.Plane(point=x0, normal=(0, 0, 1))
 
     def make(warm: bool) -> hh.HybridController:
-        settings = hh.SolverSettings(warm_working_set=warm)
+        settings = hh.SolverSettings(warm_working_set=warm, native=False)
         return hh.HybridController(
             robot,
             table,

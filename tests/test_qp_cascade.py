@@ -328,7 +328,7 @@ def test_daqp_spurious_infeasibility_is_avoided_and_retried():
         (CascadeSettings(), False),
     ]:
         solver = HierarchicalSolver(
-            n, [2, 1], backend="daqp", settings=SolverSettings(cascade=settings)
+            n, [2, 1], backend="daqp", settings=SolverSettings(cascade=settings, native=False)
         )
         res = solver.solve(prob)
         if quirk:

@@ -23,7 +23,7 @@ class SolverSettings:
         equality_first: Start like a primal active-set method with an empty working set: solve
             the hierarchy with its equalities only (:mod:`~hqp_hybrid.qp.unconstrained`) and
             return that point when it meets every inequality (it is then the optimum);
-            otherwise run the cascade. ``False`` always runs the backend's cascade.
+            otherwise go on to ``native`` or the cascade. ``False`` skips this step.
         warm_working_set: Strict priorities: after a tick whose optimum had active rows,
             first try that working set: solve the hierarchy with those rows held
             (:mod:`~hqp_hybrid.qp.active_set`) and return the point if it is certified optimal
@@ -31,6 +31,14 @@ class SolverSettings:
             of the recent guesses hit, only one tick in 8 tries. Used only with
             ``equality_first`` (``False`` always runs the cascade).
         certify_tol: Tolerance of that certificate (relative primal and dual residuals).
+        native: Strict priorities: after the equality-first step (or instead of it), take the working set from
+            one call of DAQP's own hierarchical mode (:mod:`~hqp_hybrid.qp.native`), solve
+            the hierarchy exactly on it and certify it (:mod:`~hqp_hybrid.qp.active_set`);
+            the level-by-level cascade runs only when DAQP fails or the set is not
+            certified. The answer is the cascade's (to 2e-7 relative, measured), in about
+            two thirds of its time. ``None`` (the default): on when the backend is DAQP, off
+            otherwise; ``True`` with another backend is refused. When on, the last tick's
+            working set (``warm_working_set``) is not tried: DAQP's is this tick's own.
         cascade: Numerical settings of the level reduction (:class:`CascadeSettings`).
     """
 
@@ -41,6 +49,7 @@ class SolverSettings:
     equality_first: bool = True
     warm_working_set: bool = True
     certify_tol: float = 1e-9
+    native: bool | None = None
     cascade: CascadeSettings = field(default_factory=CascadeSettings)
 
     def __post_init__(self) -> None:
@@ -49,3 +58,5 @@ class SolverSettings:
         _validate.positive(self.active_tol, "active_tol")
         _validate.positive(self.certify_tol, "certify_tol")
         _validate.instance(self.cascade, CascadeSettings, "cascade")
+        if self.native is not None:
+            _validate.instance(self.native, bool, "native")

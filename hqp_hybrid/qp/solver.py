@@ -3,11 +3,14 @@
 Dimensions are fixed at construction, which builds every backend object once (one per
 cascade level, plus one for the rare feasibility projection), so
 :meth:`HierarchicalSolver.solve` only fills and solves them. Before any backend runs, it tries
-the two exact shortcuts of an active-set method: the hierarchy with no inequality held
-(:mod:`~hqp_hybrid.qp.unconstrained`), or, in strict mode right after a tick whose optimum had
-active rows, with that working set held (:mod:`~hqp_hybrid.qp.active_set`); either is returned
-only when it is the optimum. It never raises for bad numbers and never prints; it raises
-``ValueError`` only for shapes that do not match the construction (a programming error).
+the exact shortcuts of an active-set method: the hierarchy with no inequality held
+(:mod:`~hqp_hybrid.qp.unconstrained`), then, in strict mode, a working set held
+(:mod:`~hqp_hybrid.qp.active_set`): the one DAQP's hierarchical mode ends on
+(:mod:`~hqp_hybrid.qp.native`, the default with DAQP) or, without it, the one of the last
+tick's optimum. Each is returned only when it is certified the optimum; otherwise the
+level-by-level cascade (:mod:`~hqp_hybrid.qp.cascade`) solves the tick. It never raises for
+bad numbers and never prints; it raises ``ValueError`` only for shapes that do not match the
+construction (a programming error).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from hqp_hybrid.qp.guards import (
     row_names,
     validate,
 )
+from hqp_hybrid.qp.native import NativeHierarchy
 from hqp_hybrid.qp.problem import FloatArray, Problem, QPResult, RowName
 from hqp_hybrid.qp.settings import SolverSettings
 from hqp_hybrid.qp.unconstrained import equality_solution
@@ -46,6 +50,10 @@ from hqp_hybrid.qp.weighted import solve_weighted
 #: Working-set guesses: the running hit rate's gain per guess, and the probe period (ticks)
 #: while the rate is below one half.
 _RATE_GAIN, _PROBE = 0.1, 8
+
+#: DAQP's hierarchical mode: a backoff band narrower than this (times 1 + the level's target)
+#: is taken as none (DAQP's point is within about 1e-7 of the optimum).
+_NO_BAND = 1e-6
 
 #: The priority modes: a strict cascade, or one weighted QP.
 PRIORITIES: tuple[str, ...] = ("strict", "weighted")
@@ -104,9 +112,22 @@ class HierarchicalSolver:
             for _ in range(n_slots + 1)  # + 1: feasibility projection
         ]
         self.backend = self._backends[0].name
+        native = settings.native
+        if native and self.backend != "daqp":
+            raise InvalidArgument(
+                f"settings.native=True needs backend='daqp' (DAQP's hierarchical mode), "
+                f"got backend={backend!r}"
+            )
+        if native is None:
+            native = self.backend == "daqp"
         # each solve's data, copied in by the guard: the stacked levels and the hard rows
         # [C; I] (the identity block written once) with their limits
         self._stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        self._native = (
+            NativeHierarchy(self._stack, settings.max_iter)
+            if native and priorities == "strict"
+            else None
+        )
         self._nan_residuals = tuple(float("nan") for _ in self.level_rows)
         self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
@@ -134,7 +155,14 @@ class HierarchicalSolver:
         ws = self._working_set
         strict = self.priorities == "strict"
         band = _band(problem, checked, hard) if strict else None
-        if strict and self.settings.equality_first and self._last_active and ws is not None:
+        native = self._native
+        if (
+            strict
+            and native is None
+            and self.settings.equality_first
+            and self._last_active
+            and ws is not None
+        ):
             # the last optimum's working set, while such guesses mostly hit (a miss costs
             # about what a hit saves); when they mostly miss (states that jump from tick to
             # tick), one probe every _PROBE ticks
@@ -168,16 +196,23 @@ class HierarchicalSolver:
                 active = names_within(v, hard, self.settings.active_tol, self._names(problem))
                 if active is not None:
                     return self._result(x, "solved", checked, n_levels, active, 0, values)
+        iterations = 0
+        band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
+        if native is not None:
+            x, iterations = self._native_certified(checked, hard, band)
+            if x is not None:
+                return self._finish(x, "solved", checked, problem, hard, n_levels, iterations)
+            if band is not None:  # (the cascade opens the band itself)
+                hard.lo0[band.row] = band_lower
         if p:  # the row norms only the cascade reads (filled in place: ``hard`` holds them)
             np.sqrt(np.einsum("ij,ij->i", checked.C, checked.C), out=norms[:p])
             np.maximum(norms[:p], 1e-300, out=norms[:p])
         reduction = initial_reduction(checked.E, checked.e, self.n_var, G0.shape[0], self._cascade)
         if reduction is None:
             return self._result(None, "infeasible", checked, 0, (), 0)
-        status, solved, iterations = "solved", 0, 0
+        status, solved = "solved", 0
         history: list[tuple[int, FloatArray]] = []  # (levels solved, x) after each QP
         x_band: FloatArray | None = None  # the optimum of a level whose band opened
-        band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if self.priorities == "strict":
             last = max((k for k, r in enumerate(self.level_rows) if r > 0), default=-1)
             for k in range(n_levels):
@@ -259,16 +294,44 @@ class HierarchicalSolver:
         lower = float(hard.lo0[band.row])
         if not band.open(x_star, hard):
             return x_star, None
-        rest = checked._replace(
-            A=checked.A[:k] + checked.A[k + 1 :],
-            b=checked.b[:k] + checked.b[k + 1 :],
-            weights=checked.weights[:k] + checked.weights[k + 1 :],
-        )
-        second = certified_solution(rest, hard, ws, tol)
+        second = certified_solution(_without_level(checked, k), hard, ws, tol)
         if second is None:
             hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
         return second[0], x_star
+
+    def _native_certified(
+        self, checked: Checked, hard: HardRows, band: Band | None
+    ) -> tuple[FloatArray | None, int]:
+        """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
+        DAQP fails or its working set is not certified.
+
+        DAQP's point only guesses the working set (the hard rows at a limit there); the point
+        returned is the one :mod:`hqp_hybrid.qp.active_set` solves exactly on that set and
+        certifies (primal and level-by-level KKT), never DAQP's own. A level with a backoff
+        that is short at DAQP's point opens its band there, and DAQP solves the rest (the
+        level emptied, its variable's lower bound raised) for the working set to certify: the
+        band's edge is DAQP's, within its tolerance (about 1e-7) of the cascade's."""
+        native = self._native
+        assert native is not None
+        tol = self.settings.certify_tol
+        x, iterations = native.solve()
+        if x is None:
+            return None, iterations
+        if band is not None:
+            # the band's edge from DAQP's point (within its tolerance of the exact one); a
+            # band narrower than that tolerance is none
+            lower = float(hard.lo0[band.row])
+            w = band.width(x, lower)
+            if w > _NO_BAND * (1.0 + abs(band.target)):
+                hard.lo0[band.row] = float(x[band.j]) - w
+                x, more = native.solve_rest(band)
+                iterations += more
+                if x is None:
+                    return None, iterations
+                checked = _without_level(checked, band.k)
+        found = certified_solution(checked, hard, native.working_set(x), tol)
+        return (None if found is None else found[0]), iterations
 
     def _finish(
         self,
@@ -301,11 +364,15 @@ class HierarchicalSolver:
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
     ) -> FloatArray | None:
         """The last x of ``history`` that passes the output check (finite, hard rows)."""
-        tol = self._cascade.feas_tol
         for _, x in reversed(history):
-            if hard.admits(x, tol) and equality_violation(x, checked.E, checked.e) <= tol:
+            if self._admits(x, hard, checked):
                 return x
         return None
+
+    def _admits(self, x: FloatArray, hard: HardRows, checked: Checked) -> bool:
+        """x passes the output check: finite, within the hard rows and equalities."""
+        tol = self._cascade.feas_tol
+        return hard.admits(x, tol) and equality_violation(x, checked.E, checked.e) <= tol
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
         """The names of the rows of G0 (made again only when the name sequences are other
@@ -361,6 +428,15 @@ class HierarchicalSolver:
             start = stack.starts[k]
             out[k] = math.hypot(*r[start : start + self.level_rows[k]])
         return tuple(out)
+
+
+def _without_level(checked: Checked, k: int) -> Checked:
+    """``checked`` without its level k (a band that opened: the levels below move within it)."""
+    return checked._replace(
+        A=checked.A[:k] + checked.A[k + 1 :],
+        b=checked.b[:k] + checked.b[k + 1 :],
+        weights=checked.weights[:k] + checked.weights[k + 1 :],
+    )
 
 
 def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:

@@ -1,0 +1,144 @@
+"""DAQP's hierarchical mode (``SolverSettings.native``): the strict optimum in one call, or the
+cascade.
+
+References are independent of it: a null-space least-squares recursion written out in numpy,
+the level-by-level cascade (``native=False``), and quadprog level by level (in
+``test_qp_cascade.py`` and ``test_controller.py``, which run with the default settings).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import hqp_hybrid as hh
+from hqp_hybrid.errors import InvalidArgument
+from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
+
+
+def null_space_levels(levels, n):
+    """The strict hierarchy of equality levels by the null-space recursion (numpy's lstsq)."""
+    x, Z = np.zeros(n), np.eye(n)
+    for A, b in levels:
+        AZ = A @ Z
+        z = np.linalg.lstsq(AZ, b - A @ x, rcond=None)[0]
+        x = x + Z @ z
+        _, S, Vt = np.linalg.svd(AZ)
+        Z = Z @ Vt[int(np.sum(S > 1e-10 * S[0])) :].T
+    return x
+
+
+def test_level_rows_of_any_scale_give_the_least_squares_optimum():
+    """DAQP scales every row to unit norm, which would change a level's least squares: rows of
+    norms 1e-2 to 1e2 in a level with more rows than free directions still give the null-space
+    optimum."""
+    rng = np.random.default_rng(1)
+    n = 4
+    for _ in range(10):
+        a1, b1 = rng.normal(size=(1, n)), rng.normal(size=1)
+        A2 = rng.normal(size=(5, n)) * np.logspace(-2, 2, 5)[:, None]
+        b2 = rng.normal(size=5) * 10.0
+        levels = [(a1, b1), (A2, b2)]
+        res = HierarchicalSolver(n, [1, 5]).solve(
+            Problem(levels=[Level(f"L{k}", A, b) for k, (A, b) in enumerate(levels)])
+        )
+        ref = null_space_levels(levels, n)
+        assert res.ok and res.status == "solved"
+        assert np.abs(res.x - ref).max() <= 1e-8 * max(1.0, np.abs(ref).max())
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_controller_binding_ticks_match_the_cascade(robots, law):
+    """Panda pressing while a large correction makes 0.3× torque limits bind: DAQP's mode and
+    the cascade give the same τ, active sides, levels short and residuals."""
+    robot = robots["panda"]
+    x0 = robot.tool_pose(robot.q_home).translation
+    table = hh.Plane(point=x0, normal=(0, 0, 1))
+
+    def make(native: bool) -> hh.HybridController:
+        return hh.HybridController(
+            robot,
+            table,
+            law=law,
+            torque_limits=0.3 * robot.effort_limit,
+            qp=hh.QPOptions(fast_path=False, settings=hh.SolverSettings(native=native)),
+            safety=hh.SafetyOptions(force_fallback=False),
+            sensing=None,
+            contact_loss=None,
+        )
+
+    native, cascade = make(True), make(False)
+    rng = np.random.default_rng(4)
+    served = 0
+    for t in range(60):
+        q = robot.q_home + 0.02 * np.sin(0.05 * t + np.arange(robot.nq))
+        v = 0.05 * np.cos(0.05 * t + np.arange(robot.nv))
+        pose = robot.tool_pose(q)
+        target = hh.Target(
+            position=pose.translation + np.array([0.06, 0.04, 0.0]) + rng.normal(0, 0.01, 3),
+            rotation=pin.exp3(np.array([0.0, 0.0, 0.01])) @ pose.rotation,
+            force=10.0,
+        )
+        wrench = np.array([0.3, -0.2, 10.2, 0.0, 0.0, 0.0])
+        a, b = native.step(q, v, wrench, target), cascade.step(q, v, wrench, target)
+        assert (a.status, a.active, a.degraded, a.fault) == (
+            b.status,
+            b.active,
+            b.degraded,
+            b.fault,
+        )
+        assert np.abs(a.tau - b.tau).max() <= 1e-7 * max(1.0, np.abs(b.tau).max())
+        for name, r in b.residuals.items():
+            assert abs(a.residuals[name] - r) <= 1e-7 * (1.0 + r)
+        served += a.status == "qp" and bool(a.active)
+    assert served >= 40, f"only {served} of 60 ticks were binding QP ticks"
+
+
+def binding_problem(rng, n=8):
+    levels = [
+        Level("L0", rng.normal(size=(3, n)), 3.0 * rng.normal(size=3)),
+        Level("L1", rng.normal(size=(n, n)), 3.0 * rng.normal(size=n)),
+    ]
+    return Problem(levels=levels, lb=np.full(n, -0.3), ub=np.full(n, 0.3))
+
+
+def test_a_failed_call_falls_back_to_the_cascade():
+    rng = np.random.default_rng(3)
+    prob = binding_problem(rng)
+    native = HierarchicalSolver(8, [3, 8], settings=SolverSettings(equality_first=False))
+    reference = HierarchicalSolver(8, [3, 8], settings=SolverSettings(native=False)).solve(prob)
+    assert native._native is not None
+    native._native._call = lambda: (None, 0)  # as DAQP failing
+    res = native.solve(prob)
+    assert res.ok and res.status == "solved" and res.iterations > 0  # the cascade's QPs ran
+    assert np.abs(res.x - reference.x).max() <= 1e-9
+    assert reference.active and res.active == reference.active
+
+
+def test_a_wrong_point_from_daqp_is_not_returned():
+    """A point moved off DAQP's answer (as a wrong working set would give) fails the polish's
+    checks: the cascade answers instead."""
+    rng = np.random.default_rng(3)
+    prob = binding_problem(rng)
+    native = HierarchicalSolver(8, [3, 8], settings=SolverSettings(equality_first=False))
+    reference = HierarchicalSolver(8, [3, 8], settings=SolverSettings(native=False)).solve(prob)
+    call = native._native._call
+
+    def moved():
+        x, iterations = call()
+        return np.clip(x + 0.05, -0.3, 0.3), iterations  # still within the bounds
+
+    native._native._call = moved
+    res = native.solve(prob)
+    assert res.ok and res.iterations > 0
+    assert np.abs(res.x - reference.x).max() <= 1e-9
+
+
+def test_native_needs_daqp():
+    with pytest.raises(InvalidArgument, match=r"settings\.native"):
+        HierarchicalSolver(4, [1, 4], backend="proxqp", settings=SolverSettings(native=True))
+    # the default picks the cascade for another backend, DAQP's mode for DAQP
+    assert HierarchicalSolver(4, [1, 4], backend="proxqp")._native is None
+    assert HierarchicalSolver(4, [1, 4])._native is not None
+    assert HierarchicalSolver(4, [1, 4], priorities="weighted")._native is None
