@@ -17,7 +17,8 @@ The sets: the Panda's contact states of ``benchmarks/tick.py`` (QP-D and QP-K, t
 0.2×, 0.3×, 0.5× and none), and the problems of four closed-loop runs of the limits map (QP-D,
 captured from the cascade). Per set and variant: the relative error of x against the cascade
 (median, max), how many points are lexicographically worse (the first level whose residual
-differs by more than 1e-7 relative is larger), and the median time of the call.
+differs by more than 1e-7 relative is larger), and the median time of the call; for the
+default, how often DAQP's working set was certified (the cascade solved the rest).
 
 Run: ``python benchmarks/daqp_hierarchy.py`` (about 3 minutes).
 """
@@ -152,13 +153,15 @@ def lexicographically_worse(problem: Problem, x: np.ndarray, reference) -> bool:
     return False
 
 
-def compare(problems: list[Problem]) -> dict[str, dict]:
-    """Per variant: relative errors, lexicographically worse points, failures, times.
+def compare(problems: list[Problem]) -> tuple[dict[str, dict], list[bool]]:
+    """Per variant: relative errors, lexicographically worse points, failures, times; and per
+    problem whether the default path's working set from DAQP was certified.
 
     Variants 1–3 are DAQP's points of the hierarchy without backoff bands, against the cascade
     on the same; variant 4 is the solver's answer to the problem as it is, against the
     cascade's."""
     out: dict[str, dict] = {}
+    certified: list[bool] = []
     solvers: dict[tuple, tuple[HierarchicalSolver, HierarchicalSolver]] = {}
     for problem in problems:
         plain = dataclasses.replace(
@@ -193,9 +196,14 @@ def compare(problems: list[Problem]) -> dict[str, dict]:
             variants[name] = (x, time.perf_counter() - t0, ref_plain)
             hierarchy.daqp_settings.clear()
             hierarchy.daqp_settings.update(saved)
+        outcome: list = []
+        native._native_certified = recording(native, outcome)
         t0 = time.perf_counter()
         res = native.solve(problem)
-        variants["4. certified, with bands (the default)"] = (res.x, time.perf_counter() - t0, ref)
+        dt = time.perf_counter() - t0
+        del native._native_certified  # (the method again)
+        certified.append(bool(outcome) and outcome[0][0] is not None)
+        variants["4. certified, with bands (the default)"] = (res.x, dt, ref)
         for name, (x, dt, reference) in variants.items():
             row = out.setdefault(name, {"errors": [], "worse": 0, "failed": 0, "times": []})
             row["times"].append(dt)
@@ -205,7 +213,18 @@ def compare(problems: list[Problem]) -> dict[str, dict]:
             scale = max(1.0, float(np.abs(reference.x).max()))
             row["errors"].append(float(np.abs(x - reference.x).max()) / scale)
             row["worse"] += lexicographically_worse(problem, x, reference)
-    return out
+    return out, certified
+
+
+def recording(solver: HierarchicalSolver, outcome: list):
+    """The solver's certification step, recording what it returns."""
+    step = solver._native_certified
+
+    def recorded(*args):
+        outcome.append(step(*args))
+        return outcome[-1]
+
+    return recorded
 
 
 def main() -> None:
@@ -213,12 +232,14 @@ def main() -> None:
         print(f"{name}: {len(problems)} strict problems")
         print("| variant | error, median | error, max | worse | failed | median µs |")
         print("|---|---:|---:|---:|---:|---:|")
-        for variant, row in compare(problems).items():
+        rows, certified = compare(problems)
+        for variant, row in rows.items():
             e = np.array(row["errors"])
             print(
                 f"| {variant} | {np.median(e):.1e} | {e.max():.1e} | {row['worse']} | "
                 f"{row['failed']} | {1e6 * np.median(row['times']):.0f} |"
             )
+        print(f"DAQP's working set certified at once: {np.mean(certified):.1%} of the problems")
 
 
 if __name__ == "__main__":

@@ -27,18 +27,19 @@ class SolverSettings:
         warm_working_set: Strict priorities: after a tick whose optimum had active rows,
             first try that working set: solve the hierarchy with those rows held
             (:mod:`~hqp_hybrid.qp.active_set`) and return the point if it is certified optimal
-            (primal and level-by-level KKT); else run the cascade. While fewer than half
-            of the recent guesses hit, only one tick in 8 tries. Used only with
-            ``equality_first`` (``False`` always runs the cascade).
+            (primal and level-by-level KKT); else go on (``native``, the cascade). While
+            fewer than half of the recent guesses hit, only one tick in 8 tries. Used only
+            with ``equality_first``. In closed loop it is usually the optimum's and costs no
+            backend call.
         certify_tol: Tolerance of that certificate (relative primal and dual residuals).
-        native: Strict priorities: after the equality-first step (or instead of it), take the working set from
-            one call of DAQP's own hierarchical mode (:mod:`~hqp_hybrid.qp.native`), solve
-            the hierarchy exactly on it and certify it (:mod:`~hqp_hybrid.qp.active_set`);
-            the level-by-level cascade runs only when DAQP fails or the set is not
-            certified. The answer is the cascade's (to 2e-7 relative, measured), in about
-            two thirds of its time. ``None`` (the default): on when the backend is DAQP, off
-            otherwise; ``True`` with another backend is refused. When on, the last tick's
-            working set (``warm_working_set``) is not tried: DAQP's is this tick's own.
+        native: Strict priorities: when the equality-first step (and the last tick's
+            working set) did not give the optimum, take the working set from one call of
+            DAQP's own hierarchical mode (:mod:`~hqp_hybrid.qp.native`), solve the hierarchy
+            exactly on it and certify it (:mod:`~hqp_hybrid.qp.active_set`); the
+            level-by-level cascade runs only when DAQP fails or the set is not certified.
+            The answer is the cascade's (to 2e-7 relative, measured), in about two thirds of
+            its time. ``None`` (the default): on when the backend is DAQP, off otherwise;
+            ``True`` with another backend is refused.
         cascade: Numerical settings of the level reduction (:class:`CascadeSettings`).
     """
 

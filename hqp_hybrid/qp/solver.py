@@ -5,9 +5,9 @@ cascade level, plus one for the rare feasibility projection), so
 :meth:`HierarchicalSolver.solve` only fills and solves them. Before any backend runs, it tries
 the exact shortcuts of an active-set method: the hierarchy with no inequality held
 (:mod:`~hqp_hybrid.qp.unconstrained`), then, in strict mode, a working set held
-(:mod:`~hqp_hybrid.qp.active_set`): the one DAQP's hierarchical mode ends on
-(:mod:`~hqp_hybrid.qp.native`, the default with DAQP) or, without it, the one of the last
-tick's optimum. Each is returned only when it is certified the optimum; otherwise the
+(:mod:`~hqp_hybrid.qp.active_set`): right after a tick whose optimum had active rows, that
+working set; then the one DAQP's hierarchical mode ends on (:mod:`~hqp_hybrid.qp.native`, the
+default with DAQP). Each is returned only when it is certified the optimum; otherwise the
 level-by-level cascade (:mod:`~hqp_hybrid.qp.cascade`) solves the tick. It never raises for
 bad numbers and never prints; it raises ``ValueError`` only for shapes that do not match the
 construction (a programming error).
@@ -156,13 +156,7 @@ class HierarchicalSolver:
         strict = self.priorities == "strict"
         band = _band(problem, checked, hard) if strict else None
         native = self._native
-        if (
-            strict
-            and native is None
-            and self.settings.equality_first
-            and self._last_active
-            and ws is not None
-        ):
+        if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
             # about what a hit saves); when they mostly miss (states that jump from tick to
             # tick), one probe every _PROBE ticks
