@@ -17,6 +17,25 @@ from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
 
 
+def counted(fn, calls):
+    def wrapper(*args, **kwargs):
+        calls[0] += 1
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def certifying(fn, count):
+    """``fn`` (the solver's certification step), counting the points it certifies."""
+
+    def wrapper(*args):
+        x, iterations = fn(*args)
+        count[0] += x is not None
+        return x, iterations
+
+    return wrapper
+
+
 def null_space_levels(levels, n):
     """The strict hierarchy of equality levels by the null-space recursion (numpy's lstsq)."""
     x, Z = np.zeros(n), np.eye(n)
@@ -57,18 +76,24 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
     table = hh.Plane(point=x0, normal=(0, 0, 1))
 
     def make(native: bool) -> hh.HybridController:
+        # (the last tick's working set off: every binding tick goes through DAQP's)
+        settings = hh.SolverSettings(native=native, warm_working_set=False)
         return hh.HybridController(
             robot,
             table,
             law=law,
             torque_limits=0.3 * robot.effort_limit,
-            qp=hh.QPOptions(fast_path=False, settings=hh.SolverSettings(native=native)),
+            qp=hh.QPOptions(fast_path=False, settings=settings),
             safety=hh.SafetyOptions(force_fallback=False),
             sensing=None,
             contact_loss=None,
         )
 
     native, cascade = make(True), make(False)
+    calls, certified = [0], [0]
+    for solver in native._qp_path.solvers.values():
+        solver._native.solve = counted(solver._native.solve, calls)
+        solver._native_certified = certifying(solver._native_certified, certified)
     rng = np.random.default_rng(4)
     served = 0
     for t in range(60):
@@ -93,6 +118,8 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
             assert abs(a.residuals[name] - r) <= 1e-7 * (1.0 + r)
         served += a.status == "qp" and bool(a.active)
     assert served >= 40, f"only {served} of 60 ticks were binding QP ticks"
+    assert calls[0] >= served  # DAQP's mode ran on each of them
+    assert certified[0] >= 0.8 * served, f"DAQP's working set certified on {certified[0]}"
 
 
 def binding_problem(rng, n=8):
