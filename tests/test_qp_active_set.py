@@ -219,3 +219,36 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
             assert abs(a.residuals[name] - r) <= 1e-7 * (1.0 + r)
         shortcut += a.status == "qp" and a.iterations == 0 and bool(a.active)
     assert shortcut >= 40, f"the shortcut served only {shortcut} of 60 binding ticks"
+
+
+def test_a_held_row_outside_the_free_directions_certifies_nothing():
+    """The motion scale s at its bound, held, while a level above fixes s: s's row has no
+    component in the directions the lowest level is free to use, only rounding (≈1e-17).
+    With one free direction, a multiplier of ≈1e16 on that rounding would cancel any gradient;
+    a point held at another bound where it is not optimal must not be certified."""
+    n = 5  # x0..x3, s = x4
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        a_s = rng.uniform(1.0, 50.0)
+        scale = np.zeros((1, n))
+        scale[0, 4] = a_s
+        levels = [
+            Level("upper", rng.normal(size=(3, n)), rng.normal(size=3)),
+            Level("scale", scale, np.array([a_s])),  # s = 1, its upper bound
+            Level("posture", np.hstack([np.eye(4), np.zeros((4, 1))]), rng.normal(size=4) * 3),
+        ]
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        lb[4], ub[4] = 0.0, 1.0
+        cascade = SolverSettings(native=False, equality_first=False)
+        free = HierarchicalSolver(n, [3, 1, 4], settings=cascade).solve(
+            Problem(levels=levels, lb=lb, ub=ub)
+        )
+        lb[0] = free.x[0] - 0.5  # a bound the optimum does not touch
+        prob = Problem(levels=levels, lb=lb, ub=ub)
+        ref = HierarchicalSolver(n, [3, 1, 4], settings=cascade).solve(prob)
+        assert ref.ok and "x[0]" not in ref.active
+        checked = validate(prob, n, (3, 1, 4), 0, 0)
+        hard = HardRows(np.eye(n), np.vstack([lb, ub]), np.ones(n))
+        held = WorkingSet(np.array([0, 4]), np.array([False, True]))  # x0 at lb, s at ub
+        out = certified_solution(checked, hard, held, 1e-9)
+        assert out is None or np.abs(out[0] - ref.x).max() <= 1e-9 * max(1.0, np.abs(ref.x).max())

@@ -152,6 +152,7 @@ class _Hierarchy:
         if not self._null_spaces():
             return None
         signed = np.where(ws.upper[:, None], G, -G)  # s_i c_i
+        norms = np.sqrt(np.einsum("ij,ij->i", G, G))
         for (A, b), N, NtAt in zip(self.levels, self.N, self.NtAt, strict=False):
             r = np.dot(A, x) - b
             g = np.dot(NtAt, r)
@@ -161,6 +162,10 @@ class _Hierarchy:
             if ws.rows.shape[0] == 0:
                 return None
             B = np.dot(signed, N).T  # (d, |W|)
+            # a held row with no component in the level's free directions cannot trade: its
+            # column is rounding (1e-17 measured), which NNLS would scale by a multiplier of
+            # 1e16 to cancel any gradient and so certify a point that is not optimal
+            B[:, np.einsum("ij,ij->j", B, B) <= (_RANK_TOL * norms) ** 2] = 0.0
             try:
                 _, residual = nnls(B, -g)
             except (RuntimeError, ValueError):  # not expected with finite data
