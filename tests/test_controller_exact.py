@@ -74,18 +74,17 @@ def random_tick(robot, surface, rng, contact: bool, task: str):
 
 
 @pytest.mark.parametrize(
-    "backend, path",
-    [(b, "cascade") for b in backend_names()] + [("daqp", "native"), ("daqp", "eq-first")],
+    "priorities, backend, path",
+    [(p, b, "cascade") for p in ("strict", "weighted") for b in backend_names()]
+    + [("strict", "daqp", "native")]  # (DAQP's hierarchical mode: strict priorities only)
+    + [(p, "daqp", "eq-first") for p in ("strict", "weighted")],
 )
-@pytest.mark.parametrize("priorities", ["strict", "weighted"])
 @pytest.mark.parametrize("task", ["position", "pose"])
 @pytest.mark.parametrize("law", ["K", "D"])
 @pytest.mark.parametrize("name", ROBOTS)
 def test_qp_equals_closed_form(robots, name, law, task, priorities, backend, path):
     """Every installed backend runs the full cascade; DAQP's hierarchical mode and the default
     equality-first step (the active-set start with an empty working set) are checked too."""
-    if path == "native" and priorities == "weighted":
-        pytest.skip("DAQP's hierarchical mode serves strict priorities only")
     robot = robots[name]
     surface, qp, cf = make_pair(robot, law, task, priorities, backend, path)
     rng = np.random.default_rng(zlib.crc32(f"{name}{law}{task}{priorities}".encode()))
