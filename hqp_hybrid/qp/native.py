@@ -30,8 +30,9 @@ hard rows are met only to DAQP's 1e-8 on scaled rows.
 DAQP's point is therefore used only for what it is reliable about, its working set: the rows
 at a limit there (:meth:`NativeHierarchy.working_set`). The solver then solves the hierarchy
 exactly on that set and certifies it (:mod:`~hqp_hybrid.qp.active_set`), or runs the cascade.
-Over those 12 067 problems the certified point matched the cascade to 6.6e-8 relative, and 91 %
-of DAQP's working sets were certified at once.
+Over those 12 067 problems the certified point matched the cascade to 2e-7 relative (the
+backoff band's edge is placed from DAQP's point), and 91.8 % of DAQP's working sets were
+certified at once (``benchmarks/daqp_hierarchy.py``).
 """
 
 from __future__ import annotations

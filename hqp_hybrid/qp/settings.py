@@ -37,9 +37,10 @@ class SolverSettings:
             DAQP's own hierarchical mode (:mod:`~hqp_hybrid.qp.native`), solve the hierarchy
             exactly on it and certify it (:mod:`~hqp_hybrid.qp.active_set`); the
             level-by-level cascade runs only when DAQP fails or the set is not certified.
-            The answer is the cascade's (to 2e-7 relative, measured), in about two thirds of
-            its time. ``None`` (the default): on when the backend is DAQP, off otherwise;
-            ``True`` with another backend is refused.
+            The answer is the cascade's (to 2e-7 relative, measured); a binding tick unlike
+            the last one takes 0.7-0.8× its time with the cascade alone. ``None`` (the
+            default): on when the backend is DAQP, off otherwise; ``True`` with another
+            backend is refused.
         cascade: Numerical settings of the level reduction (:class:`CascadeSettings`).
     """
 
