@@ -24,12 +24,15 @@ joint-torque rate limit (libfranka's ``kMaxTorqueRate``): a hard row |τ − τ_
 tick, for both runs. Under the cap it
 stops the strict QP's chatter: once joint 2 sits on its limit the last redundant degree of
 freedom belongs to the limits, and joints 1 and 3 swung from −limit to +limit between ticks
-(force RMS 0.352 N, max error 3.55 N without it; 0.224 N, 1.82 N with it; the clipped law
-never reaches the rate limit). Measured, QP force RMS per rate (N·m/s): 600 → 0.92 N with 26
-mode switches, 700-900 → 0.19 N, 1000 → 0.22 N, 1200 → 0.24 N, 1500 → 0.50 N, none → 0.35 N:
-a window around the hardware's value, not a knob that only gets better. The over-demand case
-and the scan run without it (with it, the over-demand case's supervised QP switches mode 8 times
-and some clipped ticks on a limit go unreported: not measured further).
+(when first measured: force RMS 0.352 N, max error 3.55 N without it; 0.224 N, 1.82 N with
+it; the clipped law never reaches the rate limit). Measured then, QP force RMS per rate
+(N·m/s): 600 → 0.92 N with 26 mode switches, 700-900 → 0.19 N, 1000 → 0.22 N, 1200 → 0.24 N,
+1500 → 0.50 N, none → 0.35 N: a window around the hardware's value, not a knob that only gets
+better. On the current controller the rate-limited cap case reads 0.250 N and 2.04 N, and
+without the rate limit the QP loses the cell (2.96 N, 56 mode switches; see the README).
+The over-demand case and the scan run without it (with it, the over-demand case's supervised
+QP switches mode 8 times and some clipped ticks on a limit go unreported: not measured
+further).
 
 The scan prints, per (cap, frequency), both runs and a verdict: ``QP wins`` (force RMS at least
 2× smaller, no chattering), ``tie`` (within 10 % or both below 0.05 N), ``QP loses`` (worse by
