@@ -86,15 +86,11 @@ def captured_by(run) -> list[Problem]:
 
 def tick_states() -> list[Problem]:
     """QP-D and QP-K problems of ``tick.py``'s contact states, 100 per law and limit."""
-    from tick import contact_tick
+    from tick import GAINS, contact_tick
 
     robot = hh.Robot.load("panda")
     rng = np.random.default_rng(0)
     table = hh.Plane(point=robot.tool_pose(robot.q_home).translation, normal=(0, 0, 1))
-    gains = {
-        "D": hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1),
-        "K": hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1),
-    }
 
     def run():
         for law in ("D", "K"):
@@ -102,7 +98,7 @@ def tick_states() -> list[Problem]:
                 ctrl = hh.HybridController(
                     robot,
                     table,
-                    gains[law],
+                    GAINS[law],
                     law=law,
                     task="pose",
                     torque_limits=None if cap is None else cap * robot.effort_limit,

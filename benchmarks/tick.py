@@ -24,6 +24,14 @@ from hqp_hybrid.state import StateComputer
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
+#: The gains of each law (law D's are accelerations, 1/s² and 1/s; law K's stiffnesses, N/m
+#: and N·m/rad).
+GAINS = {
+    "D": hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1),
+    "K": hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1),
+}
+
+
 def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
     """A Panda pressing 10 N on a table while sliding, near home; ``binding`` asks for a large
     motion correction so that 0.3× torque limits bind."""
@@ -91,11 +99,6 @@ def main() -> None:
     rng = np.random.default_rng(0)
     x0 = robot.tool_pose(robot.q_home).translation
     table = hh.Plane(point=x0, normal=(0, 0, 1))
-    # law D gains are accelerations (1/s², 1/s); law K's are stiffnesses (N/m, N·m/rad)
-    gains = {
-        "D": hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1),
-        "K": hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1),
-    }
     free_ticks = [contact_tick(robot, rng, False) for _ in range(args.ticks)]
     bind_ticks = [contact_tick(robot, rng, True) for _ in range(args.ticks)]
     tight = 0.3 * robot.effort_limit
@@ -104,7 +107,7 @@ def main() -> None:
     for law in ("K", "D"):
         cases[f"closed form {law}"] = (
             hh.HybridController(
-                robot, table, gains[law], law=law, task="pose", solver="closed-form"
+                robot, table, GAINS[law], law=law, task="pose", solver="closed-form"
             ),
             free_ticks,
         )
@@ -118,7 +121,7 @@ def main() -> None:
                     ctrl = hh.HybridController(
                         robot,
                         table,
-                        gains[law],
+                        GAINS[law],
                         law=law,
                         task="pose",
                         priorities=priorities,
@@ -132,7 +135,7 @@ def main() -> None:
             hh.HybridController(
                 robot,
                 table,
-                gains[law],
+                GAINS[law],
                 law=law,
                 task="pose",
                 torque_limits=tight,

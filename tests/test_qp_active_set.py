@@ -8,8 +8,8 @@ every level a backend QP) and, for the multipliers, the KKT conditions written o
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from conftest import assert_same_command, binding_controller, binding_tick
 
 import hqp_hybrid as hh
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
@@ -179,44 +179,15 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
     """Panda pressing while a large correction makes 0.3× torque limits bind, on a smooth
     sequence of states: the same τ, active sides, levels short and residuals."""
     robot = robots["panda"]
-    x0 = robot.tool_pose(robot.q_home).translation
-    table = hh.Plane(point=x0, normal=(0, 0, 1))
-
-    def make(warm: bool) -> hh.HybridController:
-        settings = hh.SolverSettings(warm_working_set=warm, native=False)
-        return hh.HybridController(
-            robot,
-            table,
-            law=law,
-            torque_limits=0.3 * robot.effort_limit,
-            qp=hh.QPOptions(fast_path=False, settings=settings),
-            safety=hh.SafetyOptions(force_fallback=False),
-            sensing=None,  # a constant synthetic reading: no conditioning
-            contact_loss=None,
-        )
-
-    warm, cold = make(True), make(False)
+    warm, cold = (
+        binding_controller(robot, law, hh.SolverSettings(warm_working_set=w, native=False))
+        for w in (True, False)
+    )
     shortcut = 0
     for t in range(60):
-        q = robot.q_home + 0.02 * np.sin(0.05 * t + np.arange(robot.nq))
-        v = 0.05 * np.cos(0.05 * t + np.arange(robot.nv))
-        pose = robot.tool_pose(q)
-        target = hh.Target(
-            position=pose.translation + np.array([0.06, 0.04, 0.0]),
-            rotation=pin.exp3(np.array([0.0, 0.0, 0.01])) @ pose.rotation,
-            force=10.0,
-        )
-        wrench = np.array([0.3, -0.2, 10.2, 0.0, 0.0, 0.0])
-        a, b = warm.step(q, v, wrench, target), cold.step(q, v, wrench, target)
-        assert (a.status, a.active, a.degraded, a.fault) == (
-            b.status,
-            b.active,
-            b.degraded,
-            b.fault,
-        )
-        assert np.abs(a.tau - b.tau).max() <= 1e-7 * max(1.0, np.abs(b.tau).max())
-        for name, r in b.residuals.items():
-            assert abs(a.residuals[name] - r) <= 1e-7 * (1.0 + r)
+        tick = binding_tick(robot, t)
+        a, b = warm.step(*tick), cold.step(*tick)
+        assert_same_command(a, b)
         shortcut += a.status == "qp" and a.iterations == 0 and bool(a.active)
     assert shortcut >= 40, f"the shortcut served only {shortcut} of 60 binding ticks"
 

@@ -9,8 +9,8 @@ the level-by-level cascade (``native=False``), and quadprog level by level (in
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from conftest import assert_same_command, binding_controller, binding_tick
 
 import hqp_hybrid as hh
 from hqp_hybrid.errors import InvalidArgument
@@ -72,24 +72,11 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
     """Panda pressing while a large correction makes 0.3× torque limits bind: DAQP's mode and
     the cascade give the same τ, active sides, levels short and residuals."""
     robot = robots["panda"]
-    x0 = robot.tool_pose(robot.q_home).translation
-    table = hh.Plane(point=x0, normal=(0, 0, 1))
-
-    def make(native: bool) -> hh.HybridController:
-        # (the last tick's working set off: every binding tick goes through DAQP's)
-        settings = hh.SolverSettings(native=native, warm_working_set=False)
-        return hh.HybridController(
-            robot,
-            table,
-            law=law,
-            torque_limits=0.3 * robot.effort_limit,
-            qp=hh.QPOptions(fast_path=False, settings=settings),
-            safety=hh.SafetyOptions(force_fallback=False),
-            sensing=None,
-            contact_loss=None,
-        )
-
-    native, cascade = make(True), make(False)
+    # (the last tick's working set off: every binding tick goes through DAQP's)
+    native, cascade = (
+        binding_controller(robot, law, hh.SolverSettings(native=n, warm_working_set=False))
+        for n in (True, False)
+    )
     calls, certified = [0], [0]
     for solver in native._qp_path.solvers.values():
         solver._native.solve = counted(solver._native.solve, calls)
@@ -97,25 +84,9 @@ def test_controller_binding_ticks_match_the_cascade(robots, law):
     rng = np.random.default_rng(4)
     served = 0
     for t in range(60):
-        q = robot.q_home + 0.02 * np.sin(0.05 * t + np.arange(robot.nq))
-        v = 0.05 * np.cos(0.05 * t + np.arange(robot.nv))
-        pose = robot.tool_pose(q)
-        target = hh.Target(
-            position=pose.translation + np.array([0.06, 0.04, 0.0]) + rng.normal(0, 0.01, 3),
-            rotation=pin.exp3(np.array([0.0, 0.0, 0.01])) @ pose.rotation,
-            force=10.0,
-        )
-        wrench = np.array([0.3, -0.2, 10.2, 0.0, 0.0, 0.0])
-        a, b = native.step(q, v, wrench, target), cascade.step(q, v, wrench, target)
-        assert (a.status, a.active, a.degraded, a.fault) == (
-            b.status,
-            b.active,
-            b.degraded,
-            b.fault,
-        )
-        assert np.abs(a.tau - b.tau).max() <= 1e-7 * max(1.0, np.abs(b.tau).max())
-        for name, r in b.residuals.items():
-            assert abs(a.residuals[name] - r) <= 1e-7 * (1.0 + r)
+        tick = binding_tick(robot, t, offset=rng.normal(0, 0.01, 3))
+        a, b = native.step(*tick), cascade.step(*tick)
+        assert_same_command(a, b)
         served += a.status == "qp" and bool(a.active)
     assert served >= 40, f"only {served} of 60 ticks were binding QP ticks"
     assert calls[0] >= served  # DAQP's mode ran on each of them
