@@ -335,17 +335,17 @@ class Band(NamedTuple):
     target: float
     backoff: float
 
-    def width(self, x: FloatArray, lower: float) -> float:
-        """w = min(backoff · (x_j − lb_j), t − x_j); 0 when the level is met (to 1e-9
-        relative) or x_j sits on its lower bound."""
+    def width(self, x: FloatArray, lower: float, tol: float = 1e-9) -> float:
+        """w = min(backoff · (x_j − lb_j), t − x_j); 0 when it is at most tol · (1 + |t|):
+        the level is met (to ``tol`` relative) or x_j sits on its lower bound."""
         xj = float(x[self.j])
         w = min(self.backoff * (xj - lower), self.target - xj)
-        return w if w > 1e-9 * (1.0 + abs(self.target)) else 0.0
+        return w if w > tol * (1.0 + abs(self.target)) else 0.0
 
-    def open(self, x: FloatArray, hard: HardRows) -> bool:
+    def open(self, x: FloatArray, hard: HardRows, tol: float = 1e-9) -> bool:
         """Raise the variable's lower bound in ``hard`` to x_j − w if the level is short at
-        ``x``; whether it was."""
-        w = self.width(x, float(hard.lo0[self.row]))
+        ``x`` (a band of width w above ``tol``, see :meth:`width`); whether it was."""
+        w = self.width(x, float(hard.lo0[self.row]), tol)
         if w == 0.0:
             return False
         hard.lo0[self.row] = float(x[self.j]) - w

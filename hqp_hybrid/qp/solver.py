@@ -312,18 +312,14 @@ class HierarchicalSolver:
         x, iterations = native.solve()
         if x is None:
             return None, iterations
-        if band is not None:
-            # the band's edge from DAQP's point (within its tolerance of the exact one); a
-            # band narrower than that tolerance is none
-            lower = float(hard.lo0[band.row])
-            w = band.width(x, lower)
-            if w > _NO_BAND * (1.0 + abs(band.target)):
-                hard.lo0[band.row] = float(x[band.j]) - w
-                x, more = native.solve_rest(band)
-                iterations += more
-                if x is None:
-                    return None, iterations
-                checked = _without_level(checked, band.k)
+        # the band's edge from DAQP's point (within its tolerance of the exact one); a band
+        # narrower than that tolerance is none
+        if band is not None and band.open(x, hard, _NO_BAND):
+            x, more = native.solve_rest(band)
+            iterations += more
+            if x is None:
+                return None, iterations
+            checked = _without_level(checked, band.k)
         found = certified_solution(checked, hard, native.working_set(x), tol)
         return (None if found is None else found[0]), iterations
 
@@ -358,15 +354,11 @@ class HierarchicalSolver:
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
     ) -> FloatArray | None:
         """The last x of ``history`` that passes the output check (finite, hard rows)."""
+        tol = self._cascade.feas_tol
         for _, x in reversed(history):
-            if self._admits(x, hard, checked):
+            if hard.admits(x, tol) and equality_violation(x, checked.E, checked.e) <= tol:
                 return x
         return None
-
-    def _admits(self, x: FloatArray, hard: HardRows, checked: Checked) -> bool:
-        """x passes the output check: finite, within the hard rows and equalities."""
-        tol = self._cascade.feas_tol
-        return hard.admits(x, tol) and equality_violation(x, checked.E, checked.e) <= tol
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
         """The names of the rows of G0 (made again only when the name sequences are other
