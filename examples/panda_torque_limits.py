@@ -29,7 +29,7 @@ it; the clipped law never reaches the rate limit). Measured then, QP force RMS p
 (N·m/s): 600 → 0.92 N with 26 mode switches, 700-900 → 0.19 N, 1000 → 0.22 N, 1200 → 0.24 N,
 1500 → 0.50 N, none → 0.35 N: a window around the hardware's value, not a knob that only gets
 better. On the current controller the rate-limited cap case reads 0.250 N and 2.04 N, and
-without the rate limit the QP loses the cell (2.96 N, 56 mode switches; see the README).
+without the rate limit the QP loses the cell (3.02 N, 56 mode switches; see the README).
 The over-demand case and the scan run without it (with it, the over-demand case's supervised
 QP switches mode 8 times and some clipped ticks on a limit go unreported: not measured
 further).

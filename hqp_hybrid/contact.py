@@ -18,6 +18,7 @@ class ContactMonitor:
         self.release_ratio = options.release_ratio
         self.threshold = options.threshold
         self.release = options.release_ratio * options.threshold
+        self.rest_height = options.rest_height
         self.in_contact = False
         self.held = False  # contact mode kept below the release level (see hold)
 

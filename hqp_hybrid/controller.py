@@ -458,11 +458,13 @@ class HybridController:
         held = self.contact.held  # the last release was refused, and none went through since
         modes = (was_in_contact and self._continuous, in_contact)
         releasing = modes == (True, False) and self._qp_path is not None
-        if releasing:  # only a tool in the surface rests on it: not above it, nor deeper than
-            # the contact-loss band (there the surface is missing); above it, contact mode's rigid
-            # row would let a capped arm fall (Panda 0.18×: re-touches at 244 N from 2.4 mm)
+        if releasing:  # only a tool at the surface rests on it: not higher than rest_height
+            # (from there contact mode's rigid row would let a capped arm fall: Panda 0.18×
+            # re-touched at 244 N from 2.4 mm), nor deeper than the contact-loss band (there the
+            # surface is missing)
             band = self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS
-            releasing = -band.depth <= float(self.surface.phi(state.position)) <= 0.0
+            height = float(self.surface.phi(state.position))
+            releasing = -band.depth <= height <= self.contact.rest_height
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
         tick, target = self._tick(state, target, wrench, F_c, normal, f_n, modes, push, bounds)
         if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]

@@ -126,16 +126,23 @@ class ContactOptions:
     Attributes:
         threshold: Enter contact on the first tick with f_n > threshold (N).
         release_ratio: Leave contact when f_n < release_ratio · threshold, in (0, 1).
+        rest_height: With ``solver="qp"``, a release is refused while free mode cannot hold
+            the tool off the surface and the tool centre is at most this far above the
+            modelled surface (m): a capped arm that bounces on the surface after landing on it
+            stays in contact mode. Higher up, contact mode would let such an arm fall from
+            there, so the release goes through. 0 refuses releases only in the surface.
     """
 
     threshold: float = 1.0
     release_ratio: float = 0.5
+    rest_height: float = 0.001
 
     def __post_init__(self) -> None:
         _validate.positive(self.threshold, "contact_threshold", "N")
         ratio = _validate.number(self.release_ratio, "release_ratio")
         if not 0.0 < ratio < 1.0:
             raise InvalidArgument(f"release_ratio must lie in (0, 1), got {ratio}")
+        _validate.nonnegative(self.rest_height, "rest_height", "m")
 
 
 @dataclass(frozen=True)

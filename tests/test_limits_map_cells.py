@@ -43,6 +43,20 @@ def test_xarm7_near_030_1hz_wins_and_rests_instead_of_chattering() -> None:
     assert lm.verdict(qp, clipped) == "win"
 
 
+def test_xarm7_near_022_1hz_rests_through_the_bounces_of_its_fall() -> None:
+    """xArm7, 0.22×, 1 Hz, near point: the capped arm cannot hold itself in the settle phase,
+    falls 20 mm onto the table and bounces off it up to 0.5 mm. Measured: QP 1.287 N / 31.1 N /
+    68.4 mm / 2 switches, clipped 10.000 N / 199.4 N / 251.3 mm / 2 (the tool never presses);
+    with releases refused only in the surface (``rest_height`` = 0) the QP switched mode 8
+    times, 6 of them in the settle phase, and lost the cell."""
+    qp, clipped = cell("xarm7", 0.22, 1.0, 0)
+    assert qp["completed"] and clipped["completed"]
+    assert qp["mode_switches"] <= 2, qp["mode_switches"]
+    assert qp["force_rms"] <= 0.5 * clipped["force_rms"], qp["force_rms"]
+    assert qp["max_fn"] <= 45.0, qp["max_fn"]
+    assert lm.verdict(qp, clipped) == "win"
+
+
 def test_panda_far_020_half_hz_no_chatter_after_lift_off() -> None:
     """Panda, 0.20×, 0.5 Hz, far point: measured QP 0.018 N / 10.2 N / 0.005 mm / 2 switches,
     clipped 2.122 N / 55.4 N / 0.65 mm / 2 switches. Before the release check and the scale's

@@ -103,6 +103,8 @@ def test_invalid_combinations_raise_naming_the_argument(panda, setup, kwargs, er
         (lambda: hh.Weighted(weights={"force": 1, "motion": -1, "posture": 1}), "weights"),
         (lambda: hh.ContactOptions(threshold=0.0), "contact_threshold must be"),
         (lambda: hh.ContactOptions(release_ratio=1.0), r"release_ratio must lie in \(0, 1\)"),
+        (lambda: hh.ContactOptions(rest_height=-1e-3), "rest_height must be"),
+        (lambda: hh.ContactOptions(rest_height=np.nan), "rest_height must be"),
         (lambda: hh.SafetyOptions(max_error=-1.0), "max_error must be"),
         (lambda: hh.SafetyOptions(safe_damping=np.inf), "safe_damping must be"),
         (lambda: hh.QPOptions(fast_path="yes"), "fast_path must be a bool"),

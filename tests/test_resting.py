@@ -22,11 +22,19 @@ import hqp_hybrid as hh
 CAP = 0.18
 
 
-def _setup(robots, cap: float, force: float, priorities: str = "strict"):
+def _setup(
+    robots,
+    cap: float,
+    force: float,
+    priorities: str = "strict",
+    height: float = 0.0,
+    contact: hh.ContactOptions | None = None,
+):
+    """The Panda at home with its tool centre ``height`` (m) above a table."""
     robot = robots["panda"]
     q, v = robot.q_home.copy(), np.zeros(robot.nv)
     pose = robot.tool_pose(q)
-    table = hh.Plane(point=pose.translation, normal=(0.0, 0.0, 1.0))
+    table = hh.Plane(point=pose.translation - (0.0, 0.0, height), normal=(0.0, 0.0, 1.0))
     ctrl = hh.HybridController(
         robot,
         table,
@@ -35,6 +43,7 @@ def _setup(robots, cap: float, force: float, priorities: str = "strict"):
         task="pose",
         priorities=priorities,
         torque_limits=cap * robot.effort_limit,
+        contact=contact,
     )
     target = hh.Target(position=pose.translation, rotation=pose.rotation, force=force)
     wrench = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0])  # resting on the table: contact mode
@@ -100,3 +109,26 @@ def test_weighted_priorities_have_no_level_order_to_change(robots) -> None:
     _, ctrl, q, v, wrench, target = _setup(robots, CAP, force=0.0, priorities="weighted")
     cmd = ctrl.step(q, v, wrench, target)
     assert cmd.fault != "motion_level"
+
+
+@pytest.mark.parametrize(
+    "height, rest_height, held",
+    [
+        (0.0005, None, True),  # a bounce off the table, below the default 1 mm: contact mode
+        (0.0015, None, False),  # higher: contact mode would let the arm fall from there
+        (0.0005, 0.0, False),  # rest_height 0: only a tool in the surface rests on it
+        (0.0015, 0.002, True),
+    ],
+)
+def test_a_release_within_the_rest_height_is_refused(robots, height, rest_height, held) -> None:
+    """The tool leaves the table (f_n drops to 0 after a tick in contact) a little above it,
+    where free mode cannot hold the capped arm: within ``rest_height`` the release is refused
+    (the arm would only fall back and bounce, a mode switch per bounce); above it, it goes
+    through."""
+    contact = None if rest_height is None else hh.ContactOptions(rest_height=rest_height)
+    _, ctrl, q, v, wrench, target = _setup(robots, CAP, 0.0, height=height, contact=contact)
+    assert ctrl.step(q, v, wrench, target).mode == "contact"
+    cmds = [ctrl.step(q, v, np.zeros(6), target) for _ in range(100)]  # the filter's delay
+    refused = ["release_held" in cmd.flags for cmd in cmds]
+    assert any(refused) == held
+    assert cmds[-1].mode == ("contact" if held else "free")
