@@ -10,6 +10,7 @@ still a map.
 
     python benchmarks/limits_map.py --out out/limits_map          # the full map (≈ 30 min)
     python benchmarks/limits_map.py --robots panda --caps 0.22 --freqs 1.0 --out out/one
+    python benchmarks/limits_map.py --variants qp "qp+time scaling" --supervisor --out out/sup
 
 Writes ``OUT.jsonl`` (one line per run), ``OUT.md`` (the table, with a verdict per cell) and
 ``OUT.png`` (a heatmap of the QP's force RMS over the clipped law's).
@@ -37,10 +38,17 @@ VARIANTS = ("qp", "qp+time scaling", "clipped")
 
 
 def cell_scenario(
-    robot_name: str, cap: float, freq: float, point: int, variant: str, rate: float | None = None
+    robot_name: str,
+    cap: float,
+    freq: float,
+    point: int,
+    variant: str,
+    rate: float | None = None,
+    supervisor: bool = False,
 ):
     """The :class:`~hqp_hybrid.sim.Scenario` of one run of the map; ``rate`` adds a torque-rate
-    limit (N·m/s) to the controller."""
+    limit (N·m/s) to the controller, ``supervisor`` the :class:`~hqp_hybrid.Supervisor` floor
+    to a QP variant."""
     import hqp_hybrid as hh
     from hqp_hybrid.sim import Circle, Scenario
 
@@ -50,6 +58,7 @@ def cell_scenario(
         solver="closed-form" if variant == "clipped" else "qp",
         torque_limits=cap * robot.effort_limit,
         limits=() if rate is None else (hh.TorqueRateLimit(rate),),
+        supervisor=hh.Supervisor() if supervisor and variant != "clipped" else None,
     )
     return Scenario(
         robot=robot,
@@ -92,11 +101,16 @@ def run_scenario(scenario, out: dict) -> dict:
     }
 
 
-def run_cell(job: tuple[str, float, float, int, str]) -> dict:
-    """One run of the map (in a worker process)."""
-    robot_name, cap, freq, point, variant = job
+def run_cell(job: tuple) -> dict:
+    """One run of the map (in a worker process): (robot, cap, frequency, point, variant), and
+    optionally whether the QP has the supervisor floor."""
+    robot_name, cap, freq, point, variant, *rest = job
+    supervisor = bool(rest and rest[0])
     out = dict(robot=robot_name, cap=cap, freq=freq, point=point, variant=variant)
-    return run_scenario(cell_scenario(robot_name, cap, freq, point, variant), out)
+    if supervisor:
+        out["supervisor"] = True
+    scenario = cell_scenario(robot_name, cap, freq, point, variant, supervisor=supervisor)
+    return run_scenario(scenario, out)
 
 
 def verdict(qp: dict, clipped: dict) -> str:
@@ -213,6 +227,9 @@ def main() -> None:
     ap.add_argument("--freqs", nargs="+", type=float, default=list(FREQS))
     ap.add_argument("--points", nargs="+", type=int, default=[0, 1], choices=[0, 1])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument(
+        "--supervisor", action="store_true", help="the QP variants with the Supervisor floor on"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="out/limits_map", help="output prefix")
     ap.add_argument("--replot", metavar="JSONL", help="only redo the table and figure of a run")
@@ -224,7 +241,10 @@ def main() -> None:
         Path(f"{out}.md").write_text(tables(rows))
         heatmap(rows, Path(f"{out}.png"))
         return
-    jobs = list(itertools.product(args.robots, args.caps, args.freqs, args.points, args.variants))
+    jobs = [
+        (*job, args.supervisor)
+        for job in itertools.product(args.robots, args.caps, args.freqs, args.points, args.variants)
+    ]
     rows = run_jobs(run_cell, jobs, args.jobs, Path(f"{out}.jsonl"))
     Path(f"{out}.md").write_text(tables(rows))
     heatmap(rows, Path(f"{out}.png"))

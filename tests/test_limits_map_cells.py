@@ -108,3 +108,18 @@ def test_panda_over_demand_keeps_the_force_without_torque_jumps() -> None:
     assert scaled["force_rms"] <= 0.5, scaled["force_rms"]
     assert scaled["tangential_rms_mm"] <= 2.0, scaled["tangential_rms_mm"]
     assert scaled["min_scale"] < 0.5 and scaled["slide_time"] > 3.5  # the path did slow down
+
+
+def test_the_supervisor_variant_puts_the_floor_on_the_qp_runs_only() -> None:
+    """``--supervisor`` (the map of the QP with the Supervisor floor): on for both QP variants,
+    never for the clipped law (which has no QP to fall back from)."""
+    import hqp_hybrid as hh
+
+    for variant in lm.VARIANTS:
+        plain = lm.cell_scenario("panda", 0.22, 1.0, 0, variant).controller
+        floor = lm.cell_scenario("panda", 0.22, 1.0, 0, variant, supervisor=True).controller
+        assert plain.supervisor is None
+        if variant == "clipped":
+            assert floor.supervisor is None
+        else:
+            assert floor.supervisor == hh.Supervisor()
