@@ -86,7 +86,7 @@ def captured_by(run) -> list[Problem]:
 
 def tick_states() -> list[Problem]:
     """QP-D and QP-K problems of ``tick.py``'s contact states, 100 per law and limit."""
-    from tick import GAINS, contact_tick
+    from tick import contact_tick, qp_controller
 
     robot = hh.Robot.load("panda")
     rng = np.random.default_rng(0)
@@ -95,16 +95,9 @@ def tick_states() -> list[Problem]:
     def run():
         for law in ("D", "K"):
             for cap in (0.2, 0.3, 0.5, None):
-                ctrl = hh.HybridController(
-                    robot,
-                    table,
-                    GAINS[law],
-                    law=law,
-                    task="pose",
-                    torque_limits=None if cap is None else cap * robot.effort_limit,
-                    qp=hh.QPOptions(fast_path=False, settings=CASCADE),
-                    safety=hh.SafetyOptions(force_fallback=False),
-                )
+                limits = None if cap is None else cap * robot.effort_limit
+                qp = hh.QPOptions(fast_path=False, settings=CASCADE)
+                ctrl = qp_controller(robot, table, law, limits, qp)
                 for _ in range(100):
                     ctrl.step(*contact_tick(robot, rng, binding=cap is not None))
 

@@ -32,6 +32,29 @@ GAINS = {
 }
 
 
+def qp_controller(
+    robot: hh.Robot,
+    table: hh.Plane,
+    law: str,
+    torque_limits: np.ndarray | None,
+    qp: hh.QPOptions,
+    priorities: str = "strict",
+) -> hh.HybridController:
+    """The benchmarks' QP controller: pose task, :data:`GAINS`, no force fallback (a binding
+    tick stays a QP tick)."""
+    return hh.HybridController(
+        robot,
+        table,
+        GAINS[law],
+        law=law,
+        task="pose",
+        priorities=priorities,
+        torque_limits=torque_limits,
+        qp=qp,
+        safety=hh.SafetyOptions(force_fallback=False),
+    )
+
+
 def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
     """A Panda pressing 10 N on a table while sliding, near home; ``binding`` asks for a large
     motion correction so that 0.3× torque limits bind."""
@@ -118,33 +141,27 @@ def main() -> None:
                         f"QP-{law} {priorities}, fast path {'on' if fast else 'off'}, "
                         f"{'limits bind' if binding else 'nothing binds'}"
                     )
-                    ctrl = hh.HybridController(
+                    ctrl = qp_controller(
                         robot,
                         table,
-                        GAINS[law],
-                        law=law,
-                        task="pose",
-                        priorities=priorities,
-                        torque_limits=tight if binding else None,
-                        qp=hh.QPOptions(backend=args.backend, fast_path=fast),
-                        safety=hh.SafetyOptions(force_fallback=False),
+                        law,
+                        tight if binding else None,
+                        hh.QPOptions(backend=args.backend, fast_path=fast),
+                        priorities,
                     )
                     cases[label] = (ctrl, bind_ticks if binding else free_ticks)
         # the binding tick with the level-by-level cascade instead of DAQP's hierarchical mode
         cases[f"QP-{law} strict, cascade, fast path off, limits bind"] = (
-            hh.HybridController(
+            qp_controller(
                 robot,
                 table,
-                GAINS[law],
-                law=law,
-                task="pose",
-                torque_limits=tight,
-                qp=hh.QPOptions(
+                law,
+                tight,
+                hh.QPOptions(
                     backend=args.backend,
                     fast_path=False,
                     settings=hh.SolverSettings(native=False),
                 ),
-                safety=hh.SafetyOptions(force_fallback=False),
             ),
             bind_ticks,
         )

@@ -42,7 +42,7 @@ import numpy as np
 from hqp_hybrid.qp.active_set import WorkingSet
 from hqp_hybrid.qp.backends.base import import_module
 from hqp_hybrid.qp.cascade import Band
-from hqp_hybrid.qp.guards import Stack
+from hqp_hybrid.qp.guards import Stack, at_limits
 from hqp_hybrid.qp.problem import FloatArray
 
 #: A hard row within this (times 1 + |row value|) of a limit at DAQP's point, or beyond it, is
@@ -130,11 +130,8 @@ class NativeHierarchy:
     def working_set(self, x: FloatArray) -> WorkingSet:
         """The hard rows at a limit at DAQP's point x (within ``_AT_LIMIT``, or beyond it):
         the guess to certify."""
-        hard = self._stack.hard
-        v = np.dot(hard.G0, x)
-        band = _AT_LIMIT * (1.0 + np.abs(v))
-        at_lo = v <= hard.lo0 + band
-        at_hi = (v >= hard.hi0 - band) & ~at_lo
+        at_lo, at_hi = at_limits(x, self._stack.hard, _AT_LIMIT)
+        at_hi &= ~at_lo  # a row at both limits (l = u) is held at its lower one
         rows = np.flatnonzero(at_lo | at_hi)
         return WorkingSet(rows, at_hi[rows])
 
