@@ -31,6 +31,7 @@ from hqp_hybrid.paths import (
 from hqp_hybrid.qp import SolverSettings
 from hqp_hybrid.robot import Robot
 from hqp_hybrid.surfaces import Cylinder, Implicit, Plane, Sphere, Surface
+from hqp_hybrid.timing import SpeedProfile, TimingOptions
 
 __all__ = [
     "DEFAULT_GAINS",
@@ -64,12 +65,14 @@ __all__ = [
     "SensingOptions",
     "SolverNotFound",
     "SolverSettings",
+    "SpeedProfile",
     "Sphere",
     "Strict",
     "Supervisor",
     "Surface",
     "SurfaceTrajectory",
     "Target",
+    "TimingOptions",
     "TorqueLimit",
     "TorqueRateLimit",
     "Weighted",

@@ -28,6 +28,7 @@ import pinocchio as pin
 
 from hqp_hybrid.config import Target
 from hqp_hybrid.surfaces import Surface
+from hqp_hybrid.timing import SpeedProfile
 
 
 def _check_positive(value: float, name: str) -> None:
@@ -314,12 +315,24 @@ class PathFollower:
     K_d r (1 − s) |x'| / (s K_p): 10 mm at s = 0.3 on the Panda's 1.5 Hz circle. A controller
     that does not scale (the closed form, ``cmd.scale`` = 1) sees the nominal timing.
 
+    With a planned :class:`~hqp_hybrid.timing.SpeedProfile` the progress rate is r(σ)·s instead
+    of s: the path slows before a stretch the limits cannot carry at the nominal timing, not
+    after the tool has left it. The target then carries the velocity r x'(σ) and the
+    acceleration s_prev r (r x''(σ) + r'(σ) x'(σ)), the derivative of r x' along σ̇ = r s once
+    the controller's own s multiplies it.
+
     Args:
         trajectory: The path on the surface.
         force: Desired normal force f_d (N).
         pose: Give the rotation and angular velocity too (pose task).
         time_scaling: Advance by the motion scale (see above); off by default, for callers who
             want the target to follow the clock.
+        profile: A speed profile planned for ``trajectory`` (needs ``time_scaling``); None
+            advances by the motion scale alone.
+
+    Raises:
+        ValueError: ``force`` is negative or not finite; ``profile`` without ``time_scaling``,
+            or planned for a trajectory of another duration.
     """
 
     def __init__(
@@ -329,22 +342,40 @@ class PathFollower:
         *,
         pose: bool = True,
         time_scaling: bool = False,
+        profile: SpeedProfile | None = None,
     ) -> None:
         if not (np.isfinite(force) and force >= 0):
             raise ValueError(f"force must be finite and >= 0 (N), got {force}")
+        if profile is not None:
+            if not time_scaling:
+                raise ValueError("profile: a planned speed profile needs time_scaling=True")
+            if abs(profile.nominal_duration - trajectory.duration) > 1e-9:
+                raise ValueError(
+                    f"profile: planned for a path of {profile.nominal_duration} s, the "
+                    f"trajectory lasts {trajectory.duration} s"
+                )
         self.trajectory = trajectory
         self.force = float(force)
         self.pose = bool(pose)
         self.time_scaling = bool(time_scaling)
         self.progress = 0.0
         self.elapsed = 0.0
+        self.profile = profile
         self.min_scale = 1.0
-        self._rate = 1.0
+        self._rate = 1.0  # the last tick's motion scale
+        self._progress_rate = 1.0
 
     @property
     def rate(self) -> float:
         """The progress rate σ̇ of the last tick (1 without time scaling)."""
-        return self._rate
+        return self._progress_rate
+
+    @property
+    def starved(self) -> bool:
+        """The planned profile found no feasible rate at the current progress (the static torque
+        alone reaches a limit there): the path crawls at the profile's floor and the limits will
+        bind whatever the timing. False without a profile."""
+        return self.profile is not None and self.profile.starved_at(self.progress)
 
     @property
     def done(self) -> bool:
@@ -354,10 +385,16 @@ class PathFollower:
     def target(self) -> Target:
         """The target of this tick."""
         sample = self.trajectory.sample(self.progress)
+        velocity, acceleration = sample.velocity, self._rate * sample.acceleration
+        if self.profile is not None:
+            r = self.profile.rate_at(self.progress)
+            slope = self.profile.slope_at(self.progress)
+            velocity = r * sample.velocity
+            acceleration = self._rate * r * (r * sample.acceleration + slope * sample.velocity)
         return Target(
             position=sample.position,
-            velocity=sample.velocity,  # the controller's scale s slows it (see above)
-            acceleration=self._rate * sample.acceleration,
+            velocity=velocity,  # the controller's scale s slows it (see above)
+            acceleration=acceleration,
             rotation=sample.rotation if self.pose else None,
             angular_velocity=sample.angular_velocity if self.pose else None,
             force=self.force,
@@ -375,6 +412,9 @@ class PathFollower:
             raise ValueError(f"scale must lie in [0, 1], got {scale}")
         rate = min(float(scale), 1.0) if self.time_scaling else 1.0
         self._rate = rate
+        if self.profile is not None:
+            rate *= self.profile.rate_at(self.progress)
+        self._progress_rate = rate
         self.min_scale = min(self.min_scale, rate)
         self.progress += rate * dt
         self.elapsed += dt

@@ -170,3 +170,6 @@ def test_readme_paths_example_runs(capsys):
     assert 0.0 < follower.progress <= 5e-3 + 1e-12
     assert 0.0 <= follower.min_scale <= 1.0
     assert namespace["cmd"].fault is None
+    profile = namespace["profile"]
+    assert profile.duration >= namespace["path"].duration - 1e-9
+    assert follower.profile is profile

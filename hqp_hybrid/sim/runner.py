@@ -21,6 +21,7 @@ from hqp_hybrid.sim.scenario import (
     default_start,
 )
 from hqp_hybrid.sim.simulator import Simulator
+from hqp_hybrid.timing import SpeedProfile
 
 _SETTLE, _APPROACH, _RAMP, _SLIDE, _LIFT, _RETREAT = range(len(PHASES))
 
@@ -129,9 +130,27 @@ def run(
         + scenario.duration
         + scenario.retreat_time
     )
-    slowest = 4.0 * scenario.duration if scenario.time_scaling else 0.0  # a slowed path's room
+    profile = None
+    if scenario.time_scaling and scenario.timing is not None:
+        profile = SpeedProfile.plan(
+            robot,
+            np.asarray(controller.torque_limits, dtype=float),
+            traj,
+            q0,
+            scenario.force,
+            q_posture=None if scenario.q_posture is None else np.asarray(scenario.q_posture),
+            options=scenario.timing,
+        )
+    # a slowed path's room: 4× the path's duration, or what its plan needs (up to 10×)
+    slowest = 4.0 * scenario.duration if scenario.time_scaling else 0.0
+    if profile is not None:
+        slowest = min(
+            max(slowest, profile.duration - scenario.duration + 1.0), 10 * scenario.duration
+        )
     max_ticks = int(np.ceil((nominal + scenario.touchdown_timeout + slowest) / dt)) + 1
-    follower = PathFollower(traj, scenario.force, pose=True, time_scaling=scenario.time_scaling)
+    follower = PathFollower(
+        traj, scenario.force, pose=True, time_scaling=scenario.time_scaling, profile=profile
+    )
 
     n = robot.nv
     buf = {

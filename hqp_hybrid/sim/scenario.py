@@ -35,6 +35,7 @@ from hqp_hybrid.sim.log import PHASES, Metrics, RunLog
 from hqp_hybrid.sim.paths import Circle, Path2D
 from hqp_hybrid.sim.scene import ContactSettings, HeightField
 from hqp_hybrid.surfaces import Cylinder, Implicit, Plane, Sphere, Surface
+from hqp_hybrid.timing import TimingOptions
 
 __all__ = [
     "PHASES",
@@ -94,6 +95,10 @@ class Scenario:
         time_scaling: The path advances by the controller's motion scale each tick (its
             progress rate is ``cmd.scale``): when the limits cannot carry the nominal timing, the
             path takes longer instead of the tool leaving it.
+        timing: With ``time_scaling``, the path's rate is also planned before it starts
+            (:class:`~hqp_hybrid.timing.SpeedProfile`, from the controller's torque limits and
+            the initial configuration), so that it slows before a stretch the limits cannot
+            carry; None leaves the motion scale alone to slow it.
         heightfield: How an :class:`~hqp_hybrid.Implicit` graph surface z = h(x, y) becomes a
             MuJoCo height field (:class:`~hqp_hybrid.sim.scene.HeightField`: grid, tool contact);
             None for the simulator's default grid around the surface's point.
@@ -132,6 +137,7 @@ class Scenario:
     plane_half_size: float | None = 0.25
     heightfield: HeightField | None = None
     time_scaling: bool = False
+    timing: TimingOptions | None = field(default_factory=TimingOptions)
     disturbances: tuple[Any, ...] = ()
 
     def __post_init__(self) -> None:

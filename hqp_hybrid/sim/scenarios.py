@@ -103,19 +103,24 @@ _WIPE: dict[str, Any] = dict(
     **GUARDED_APPROACH,
 )
 
+#: The wipe and polish scenarios follow their path with time scaling and a planned speed profile:
+#: with the URDF's limits the plan is the nominal timing and the scale stays 1, so nothing
+#: changes; under a torque cap (``torque_limits=``) the path slows instead of the tool leaving it.
+_TIMED: dict[str, Any] = dict(time_scaling=True)
+
 REGISTRY: dict[str, ScenarioSpec] = {
     spec.name: spec
     for spec in (
         ScenarioSpec(
             "panda_wipe",
             "Panda wipes a table: 6-D pose task, 10 N, 5 cm circle at 0.5 Hz, μ = 0.2",
-            _WIPE,
+            {**_WIPE, **_TIMED},
             Targets(),
         ),
         ScenarioSpec(
             "panda_wipe_mu05",
             "the Panda wipe with μ = 0.5",
-            {**_WIPE, "friction": 0.5},
+            {**_WIPE, **_TIMED, "friction": 0.5},
             Targets().scaled(2.0),
         ),
         ScenarioSpec(
@@ -123,6 +128,7 @@ REGISTRY: dict[str, ScenarioSpec] = {
             "xArm7 polishes a sphere (r = 0.2 m): 6-D pose task, 10 N, 5 cm circle at 0.5 Hz",
             {
                 **_WIPE,
+                **_TIMED,
                 "robot": "xarm7",
                 "surface": Sphere(center=(0.45, 0.0, 0.0), radius=0.2),
             },
