@@ -132,9 +132,10 @@ def run(
     )
     profile = None
     if scenario.time_scaling and scenario.timing is not None:
+        limits = scenario.controller.torque_limits  # the controller is any object with step()
         profile = SpeedProfile.plan(
             robot,
-            np.asarray(controller.torque_limits, dtype=float),
+            robot.effort_limit if limits is None else np.asarray(limits, dtype=float),
             traj,
             q0,
             scenario.force,
