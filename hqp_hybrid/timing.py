@@ -32,22 +32,26 @@ path crawling, 0.04 N and 4.1 mm passing). The rate never falls below ``floor``.
 The controller's motion scale still acts on top of the profile (σ̇ = r·s), for what the frozen
 model does not see: friction, the feedback, a configuration that drifted from the plan.
 
-The plan is one pass over the path, done before the loop (≈ 0.4 s for a 3 s path at the default
-step: four Gauss-Newton steps and four dynamics calls per point); a tick reads the profile in
-O(1).
+The plan is one pass over the path, done before the loop (≈ 0.4-0.5 s for a 3 s path at the
+default step: Gauss-Newton to convergence from the previous point and four dynamics calls per
+point); a tick reads the profile in O(1).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from hqp_hybrid import _validate as check
-from hqp_hybrid.errors import InvalidArgument
+from hqp_hybrid.errors import InvalidArgument, InvalidType
 from hqp_hybrid.robot import Robot
+
+if TYPE_CHECKING:  # paths imports this module
+    from hqp_hybrid.paths import SurfaceTrajectory
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: Plans of the rate: the first with no rate change, each next with the last one's (u = r r').
@@ -161,7 +165,7 @@ class SpeedProfile:
         cls,
         robot: Robot,
         torque_limits: np.ndarray,
-        trajectory,
+        trajectory: SurfaceTrajectory,
         q: np.ndarray,
         force: float,
         *,
@@ -184,6 +188,14 @@ class SpeedProfile:
             ValueError: a bad argument (named), or a path the arm cannot reach from ``q``
                 (the inverse kinematics misses a point by more than 0.1 mm).
         """
+        from hqp_hybrid.paths import SurfaceTrajectory
+
+        if not isinstance(trajectory, SurfaceTrajectory):
+            raise InvalidType(
+                f"trajectory must be a SurfaceTrajectory, got {type(trajectory).__name__}"
+            )
+        if not isinstance(options, TimingOptions | None):
+            raise InvalidType(f"options must be TimingOptions, got {type(options).__name__}")
         options = TimingOptions() if options is None else options
         n = robot.nv
         limit = check.finite_vector(torque_limits, (n,), "torque_limits")

@@ -207,6 +207,10 @@ def test_bad_plans_and_followers_name_the_argument() -> None:
     away = SurfaceTrajectory(far, Circle(0.05, 1.0), (2.0, 0.0, 0.1), duration=2.0)
     with pytest.raises(ValueError, match="trajectory: the arm cannot reach"):
         hh.SpeedProfile.plan(ROBOT, limit, away, ROBOT.q_home, FORCE)
+    with pytest.raises(TypeError, match="trajectory must be a SurfaceTrajectory"):
+        hh.SpeedProfile.plan(ROBOT, limit, Circle(0.05, 1.0), ROBOT.q_home, FORCE)
+    with pytest.raises(TypeError, match="options must be TimingOptions"):
+        hh.SpeedProfile.plan(ROBOT, limit, traj, ROBOT.q_home, FORCE, options={"margin": 0.5})
     p = profile(1.0)
     with pytest.raises(ValueError, match=r"profile.*time_scaling"):
         PathFollower(traj, FORCE, profile=p)
