@@ -74,7 +74,7 @@ class TimingOptions:
             ``floor`` wherever the static torque alone reaches a limit).
     """
 
-    margin: float = 0.8
+    margin: float = 0.6
     decel: float = 2.0
     accel: float = 2.0
     floor: float = 0.05

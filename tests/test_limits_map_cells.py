@@ -97,8 +97,8 @@ def test_panda_over_demand_keeps_the_force_without_torque_jumps() -> None:
     motion scale's band: QP 0.144 N / 10.7 N / 2 switches (clipped 5.30 N / 25.3 N); without the
     band the scale's vertex jumped (the shoulder torque over its whole range in a tick) and the
     QP lost the contact: 20.66 N / 257 N / 5 switches. With time scaling and the planned speed
-    profile the tool stays on the slowed path: 0.032 N and 0.02 mm from it, the slide taking
-    4.7 s, the QP's own scale never below 0.90 (the scale alone: 0.104 N and 0.58 mm, s down to
+    profile the tool stays on the slowed path: 0.027 N and 0.02 mm from it, the slide taking
+    5.6 s, the QP's own scale staying at 1 (the scale alone: 0.104 N and 0.58 mm, s down to
     0.08; 6.71 mm when the follower slowed the reference a second time)."""
     qp = run("panda", 0.22, 1.5, 0, "qp")
     assert qp["completed"]
@@ -116,8 +116,8 @@ def test_panda_over_demand_keeps_the_force_without_torque_jumps() -> None:
 def test_panda_far_026_15hz_the_planned_path_holds_force_and_geometry() -> None:
     """Panda, 0.26×, 1.5 Hz, far point: the cell every variant lost before the planned speed
     profile (QP 10.4 N / 125 N / 4 switches, the scale alone 9.52 N / 123 N / 7.9 mm; clipped
-    2.69 N / 21.4 N / 0.59 mm). Measured with the profile: 0.025 N, 0.03 mm from the path,
-    2 switches, the slide taking 4.0 s instead of 3."""
+    2.69 N / 21.4 N / 0.59 mm). Measured with the profile: 0.023 N, 0.02 mm from the path,
+    2 switches, the slide taking 4.6 s instead of 3."""
     scaled = run("panda", 0.26, 1.5, 1, "qp+time scaling")
     clipped = run("panda", 0.26, 1.5, 1, "clipped")
     assert scaled["completed"] and scaled["mode_switches"] <= 2
