@@ -14,7 +14,9 @@ of x(t), exact to O(h²) for any surface.
 :class:`PathFollower` advances along a trajectory tick by tick. By default its progress is the
 clock; with ``time_scaling`` it advances by the controller's motion scale ``cmd.scale`` each tick,
 so that when the torque limits cannot carry the nominal timing the path takes longer instead of
-the tool leaving it. It reports the completion time and the smallest scale.
+the tool leaving it. A :class:`~hqp_hybrid.timing.SpeedProfile`, planned before the path starts,
+slows it before a stretch the limits cannot carry rather than once they bind. It reports the
+completion time and the smallest rate.
 """
 
 from __future__ import annotations
@@ -373,8 +375,8 @@ class PathFollower:
     @property
     def starved(self) -> bool:
         """The planned profile found no feasible rate at the current progress (the static torque
-        alone reaches a limit there): the path crawls at the profile's floor and the limits will
-        bind whatever the timing. False without a profile."""
+        alone reaches a limit there): the limits will bind whatever the timing, and the path
+        passes at the rate the profile's reserve allows. False without a profile."""
         return self.profile is not None and self.profile.starved_at(self.progress)
 
     @property

@@ -216,3 +216,11 @@ def test_bad_plans_and_followers_name_the_argument() -> None:
         PathFollower(traj, FORCE, profile=p)
     with pytest.raises(ValueError, match="profile: planned for a path of"):
         PathFollower(trajectory(duration=3.0), FORCE, time_scaling=True, profile=p)
+
+
+def test_a_scenario_names_a_bad_timing() -> None:
+    from hqp_hybrid.sim import Scenario
+
+    with pytest.raises(TypeError, match="timing must be TimingOptions or None"):
+        Scenario(time_scaling=True, timing={"margin": 0.6})
+    assert Scenario(time_scaling=True).timing == hh.TimingOptions()

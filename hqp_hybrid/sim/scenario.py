@@ -141,6 +141,10 @@ class Scenario:
     disturbances: tuple[Any, ...] = ()
 
     def __post_init__(self) -> None:
+        if self.timing is not None and not isinstance(self.timing, TimingOptions):
+            raise InvalidType(
+                f"timing must be TimingOptions or None, got {type(self.timing).__name__}"
+            )
         for name in ("duration", "approach_height", "approach_speed", "force_ramp"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
