@@ -190,10 +190,7 @@ class SpeedProfile:
         """
         from hqp_hybrid.paths import SurfaceTrajectory
 
-        if not isinstance(trajectory, SurfaceTrajectory):
-            raise InvalidType(
-                f"trajectory must be a SurfaceTrajectory, got {type(trajectory).__name__}"
-            )
+        check.instance(trajectory, SurfaceTrajectory, "trajectory")
         if not isinstance(options, TimingOptions | None):
             raise InvalidType(f"options must be TimingOptions, got {type(options).__name__}")
         options = TimingOptions() if options is None else options
@@ -216,6 +213,7 @@ class SpeedProfile:
         static = np.empty((count, n))
         dynamic = np.empty((count, n))
         braking = np.empty((count, n))
+        zero = np.zeros(n)
         for k, sample in enumerate(samples):
             qk = path[k]
             g = pin.computeGeneralizedGravity(model, data, qk).copy()
@@ -223,8 +221,7 @@ class SpeedProfile:
             nu = trajectory.surface.normal(sample.position)
             static[k] = g - J[:3].T @ (force * nu)
             dynamic[k] = pin.rnea(model, data, qk, dq[k], ddq[k]) - g
-            M = pin.crba(model, data, qk)
-            braking[k] = (np.triu(M) + np.triu(M, 1).T) @ dq[k]
+            braking[k] = pin.rnea(model, data, qk, zero, dq[k]) - g  # M q'
         # the rate change u = σ̈ = r r' of the plan, first taken as 0, then the last plan's
         change = np.zeros(count)
         for _ in range(PASSES):

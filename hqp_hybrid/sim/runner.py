@@ -135,11 +135,11 @@ def run(
         limits = scenario.controller.torque_limits  # the controller is any object with step()
         profile = SpeedProfile.plan(
             robot,
-            robot.effort_limit if limits is None else np.asarray(limits, dtype=float),
+            robot.effort_limit if limits is None else limits,
             traj,
             q0,
             scenario.force,
-            q_posture=None if scenario.q_posture is None else np.asarray(scenario.q_posture),
+            q_posture=scenario.q_posture,
             options=scenario.timing,
         )
     # a slowed path's room: 4× the path's duration, or what its plan needs (up to 10×)
