@@ -6,7 +6,9 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test docs lint bench clean
 
-$(STAMP): pyproject.toml
+# the compiled certificate (cpp/) is built by the install: a C++17 compiler is needed, CMake and
+# the headers come from the package registry
+$(STAMP): pyproject.toml CMakeLists.txt $(wildcard cpp/*.cpp)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[sim,dev]"

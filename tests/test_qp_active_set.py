@@ -13,7 +13,7 @@ from conftest import assert_same_command, binding_controller, binding_tick
 
 import hqp_hybrid as hh
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
-from hqp_hybrid.qp.active_set import WorkingSet, certified_solution, working_set
+from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
 from hqp_hybrid.qp.guards import HardRows, at_limits, validate
 
 N = 8
@@ -111,6 +111,12 @@ def test_certified_point_is_the_cascade_optimum_and_wrong_sets_are_refused():
         assert np.abs(x - ref.x).max() <= 1e-9 * max(1.0, np.abs(ref.x).max())
         signs = np.where(ws.upper, 1.0, -1.0)
         assert kkt_multipliers_exist(levels, x, hard.G0[ws.rows], signs)
+        # the same from the point: the set it suggests is the rows at a limit there
+        at = certified_at(checked, hard, ref.x, 1e-9, 1e-9)
+        assert at is not None
+        assert np.abs(at[0] - ref.x).max() <= 1e-9 * max(1.0, np.abs(ref.x).max())
+        assert at[1].rows.tolist() == ws.rows.tolist()
+        assert at[1].upper.tolist() == ws.upper.tolist()
         checked_sets += 1
         # a wrong working set: the optimum's minus one held row, or plus a free row
         for wrong in _wrong_sets(ws, hard.G0.shape[0]):
@@ -223,3 +229,32 @@ def test_a_held_row_outside_the_free_directions_certifies_nothing():
         held = WorkingSet(np.array([0, 4]), np.array([False, True]))  # x0 at lb, s at ub
         out = certified_solution(checked, hard, held, 1e-9)
         assert out is None or np.abs(out[0] - ref.x).max() <= 1e-9 * max(1.0, np.abs(ref.x).max())
+
+
+def test_compiled_nnls_matches_scipy():
+    """The certificate's non-negative least squares (compiled, Lawson–Hanson) against scipy's
+    on random problems: tall, wide (more multipliers than free directions, where the residual
+    is often 0 with large multipliers), with repeated and zero columns, and sign-mixed targets."""
+    from scipy.optimize import nnls
+
+    from hqp_hybrid.qp import _certificate
+
+    rng = np.random.default_rng(5)
+    for trial in range(600):
+        d, w = int(rng.integers(1, 9)), int(rng.integers(1, 12))
+        B = rng.normal(size=(d, w)) * rng.uniform(0.01, 100.0)
+        if trial % 3 == 0 and w > 1:
+            B[:, 1] = B[:, 0]  # a repeated column
+        if trial % 5 == 0:
+            B[:, -1] = 0.0  # a column zeroed (a held row that cannot trade)
+        c = rng.normal(size=d) * 10.0 ** rng.uniform(-6, 3)
+        ours = _certificate.nnls_residual(B, c)
+        ref = nnls(B, c)[1]
+        scale = 1e-9 * (1.0 + np.linalg.norm(c))
+        assert abs(ours - ref) <= scale, (trial, ours, ref)
+    # a strided view is copied to a contiguous array on the way in, not misread
+    B = rng.normal(size=(6, 8))
+    c = rng.normal(size=3)
+    view = B[::2, 1::2]
+    assert _certificate.nnls_residual(view, c) == _certificate.nnls_residual(view.copy(), c)
+    assert abs(_certificate.nnls_residual(view, c) - nnls(view, c)[1]) <= 1e-12

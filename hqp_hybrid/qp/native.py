@@ -28,8 +28,9 @@ whose motion level is short the posture level still ended up to 10 % above its o
 hard rows are met only to DAQP's 1e-8 on scaled rows.
 
 DAQP's point is therefore used only for what it is reliable about, its working set: the rows
-at a limit there (:meth:`NativeHierarchy.working_set`). The solver then solves the hierarchy
-exactly on that set and certifies it (:mod:`~hqp_hybrid.qp.active_set`), or runs the cascade.
+at a limit there (within :data:`AT_LIMIT`). The solver then solves the hierarchy exactly on
+that set and certifies it (:func:`~hqp_hybrid.qp.active_set.certified_at`), or runs the
+cascade.
 Over those 12 067 problems the certified point matched the cascade to 2e-7 relative (the
 backoff band's edge is placed from DAQP's point), and 91.8 % of DAQP's working sets were
 certified at once (``benchmarks/daqp_hierarchy.py``).
@@ -39,16 +40,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from hqp_hybrid.qp.active_set import WorkingSet
 from hqp_hybrid.qp.backends.base import import_module
 from hqp_hybrid.qp.cascade import Band
-from hqp_hybrid.qp.guards import Stack, at_limits
+from hqp_hybrid.qp.guards import Stack
 from hqp_hybrid.qp.problem import FloatArray
 
 #: A hard row within this (times 1 + |row value|) of a limit at DAQP's point, or beyond it, is
 #: in the working set guessed from it (DAQP's own tolerance is 1e-8 on rows scaled
 #: to unit norm).
-_AT_LIMIT = 1e-7
+AT_LIMIT = 1e-7
 
 #: DAQP's ``sense`` flags of an equality row (active and immutable).
 _EQUALITY = 5
@@ -126,14 +126,6 @@ class NativeHierarchy:
         self.lower[big_n + row] = self.upper[big_n + row] = 0.0
         self.lower[band.j] = stack.hard.lo0[band.row]
         return self._call()
-
-    def working_set(self, x: FloatArray) -> WorkingSet:
-        """The hard rows at a limit at DAQP's point x (within ``_AT_LIMIT``, or beyond it):
-        the guess to certify."""
-        at_lo, at_hi = at_limits(x, self._stack.hard, _AT_LIMIT)
-        at_hi &= ~at_lo  # a row at both limits (l = u) is held at its lower one
-        rows = np.flatnonzero(at_lo | at_hi)
-        return WorkingSet(rows, at_hi[rows])
 
     def _call(self) -> tuple[FloatArray | None, int]:
         x, _, flag, info = self._daqp.solve(  # type: ignore[attr-defined]

@@ -22,7 +22,7 @@ import numpy as np
 
 from hqp_hybrid import _validate
 from hqp_hybrid.errors import InvalidArgument
-from hqp_hybrid.qp.active_set import WorkingSet, certified_solution, working_set
+from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
 from hqp_hybrid.qp.backends import QPBackend, make_backend
 from hqp_hybrid.qp.cascade import (
     Band,
@@ -41,7 +41,7 @@ from hqp_hybrid.qp.guards import (
     row_names,
     validate,
 )
-from hqp_hybrid.qp.native import NativeHierarchy
+from hqp_hybrid.qp.native import AT_LIMIT, NativeHierarchy
 from hqp_hybrid.qp.problem import FloatArray, Problem, QPResult, RowName
 from hqp_hybrid.qp.settings import SolverSettings
 from hqp_hybrid.qp.unconstrained import equality_solution
@@ -320,7 +320,7 @@ class HierarchicalSolver:
             if x is None:
                 return None, iterations
             checked = _without_level(checked, band.k)
-        found = certified_solution(checked, hard, native.working_set(x), tol)
+        found = certified_at(checked, hard, x, AT_LIMIT, tol)
         return (None if found is None else found[0]), iterations
 
     def _finish(

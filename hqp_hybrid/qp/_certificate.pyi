@@ -1,0 +1,37 @@
+"""Type stubs of the compiled certificate (``cpp/certificate.cpp``)."""
+
+import numpy as np
+from numpy.typing import NDArray
+
+def certify(
+    E: NDArray[np.float64],
+    e: NDArray[np.float64],
+    A: list[NDArray[np.float64]],
+    b: list[NDArray[np.float64]],
+    G0: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    rows: NDArray[np.int64],
+    upper: NDArray[np.bool_],
+    tol: float,
+    rounds: int,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
+    """``(x, rows, upper)`` of the certified optimum and its working set, or None."""
+
+def certify_at(
+    x0: NDArray[np.float64],
+    at_tol: float,
+    E: NDArray[np.float64],
+    e: NDArray[np.float64],
+    A: list[NDArray[np.float64]],
+    b: list[NDArray[np.float64]],
+    G0: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tol: float,
+    rounds: int,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
+    """:func:`certify` from the working set of the rows at a limit at x0 (within at_tol)."""
+
+def nnls_residual(B: NDArray[np.float64], c: NDArray[np.float64]) -> float:
+    """min ‖B λ − c‖ over λ ≥ 0 (Lawson–Hanson)."""
