@@ -146,7 +146,8 @@ class Robot:
 
     @classmethod
     def load(cls, name: str) -> Robot:
-        """Load a robot of the registry (``robots/``): ``"panda"``, ``"xarm7"``, ``"ur5"``."""
+        """Load a robot of the registry (:mod:`hqp_hybrid.robots`): ``"panda"``, ``"xarm7"``,
+        ``"ur5"``."""
         try:
             spec: RobotSpec = REGISTRY[name]
         except KeyError:

@@ -50,3 +50,12 @@ def test_the_package_lists_every_public_module(make_api):
     ):
         assert name in names
     assert not [n for n in names if any(p.startswith("_") for p in n.split("."))]
+    # only the package's own folders: an install whose package path reaches the repository
+    # root would list hqp_hybrid.hqp_hybrid, hqp_hybrid.tests, ...
+    base = Path(importlib.util.find_spec("hqp_hybrid").origin).resolve().parents[1]
+    for name in names:
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.origin is not None, name
+        origin = Path(spec.origin).resolve().relative_to(base)
+        stem = origin.parent if origin.name == "__init__.py" else origin.with_suffix("")
+        assert stem.as_posix() == name.replace(".", "/"), (name, spec.origin)
