@@ -467,7 +467,12 @@ class HybridController:
             releasing = -band.depth <= height <= self.contact.rest_height
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
         tick, target = self._tick(state, target, wrench, F_c, normal, f_n, modes, push, bounds)
-        if releasing and not self._qp_path.holds_off(tick, held):  # type: ignore[union-attr]
+        # pressing (not letting go), an arm that cannot hold its own weight here, moving or
+        # not, only bounced: free mode's check can pass on the rebound's upward speed alone
+        bounced = self._margin.value < 0.0 and target_in.force > self.contact.release
+        if releasing and (
+            bounced or not self._qp_path.holds_off(tick, held)  # type: ignore[union-attr]
+        ):
             # free mode would drop the tool back onto the surface: stay in contact mode
             self.contact.hold()
             in_contact = True
@@ -534,7 +539,8 @@ class HybridController:
             posture_push=push,
             integral=self._integral.value if in_contact else 0.0,
         )
-        return Tick(state, ref, bounds, self._law, self.formulation), target
+        tick = Tick(state, ref, bounds, self._law, self.formulation, self._margin.value)
+        return tick, target
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""
@@ -546,6 +552,7 @@ class HybridController:
 
     def _safe(self, state: RobotState | None, v: np.ndarray, fault: str) -> Command:
         """The safe command; without a usable q, from the last good tick's g and M."""
+        usable = state is not None
         state = self._last_state if state is None else state
         if state is None:
             g, M = np.zeros(self.n), np.zeros((self.n, self.n))
@@ -553,7 +560,17 @@ class HybridController:
             g, M = self._states.gravity(state.q), state.M
         bounds = self._bounds(None, self._tau_prev)  # no q̈ rows without a state
         tau = safe_torque(g, M, v, self._safety.safe_damping, bounds)
-        return Command(tau=tau, mode=self.mode, fault=fault, status="safe", backend="safe")
+        margin = (
+            1.0 - float((np.abs(g) / self._torque_limit.limits).max()) if usable else float("nan")
+        )
+        return Command(
+            tau=tau,
+            mode=self.mode,
+            fault=fault,
+            status="safe",
+            backend="safe",
+            torque_margin=margin,
+        )
 
 
 def _finite_target(target: Target) -> bool:

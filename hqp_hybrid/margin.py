@@ -34,13 +34,19 @@ class TorqueMargin:
             raise ValueError(f"margin_threshold must lie in (0, 1), got {threshold}")
         self._model = robot.model
         self._data = robot.model.createData()
+        #: min over joints of 1 − |gᵢ(q)| / τ_max,i at the last :meth:`push` (< 0: the arm
+        #: cannot hold its own weight there); NaN before the first.
+        self.value = float("nan")
 
     def push(self, q: np.ndarray, limits: np.ndarray) -> np.ndarray | None:
-        """−k_m ∇U(q) (posture units), or None while no joint is above the threshold."""
+        """−k_m ∇U(q) (posture units), or None while no joint is above the threshold (or the
+        push is off); sets :attr:`value`, the margin at q, in either case."""
+        g = pin.computeGeneralizedGravity(self._model, self._data, q)
+        utilisation = np.abs(g) / limits
+        self.value = 1.0 - float(utilisation.max())
         if self.gain == 0.0:
             return None
-        g = pin.computeGeneralizedGravity(self._model, self._data, q)
-        excess = np.abs(g) / limits - self.threshold
+        excess = utilisation - self.threshold
         if not (excess > 0.0).any():
             return None
         weights = np.where(excess > 0.0, excess, 0.0) * np.sign(g) / limits

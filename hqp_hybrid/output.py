@@ -38,6 +38,11 @@ class Command:
         scale: The motion scale s ∈ [0, 1]: the share of the motion reference the limits let
             the QP keep, its direction unchanged (1: all of it). A path that advances by s per
             tick (:class:`~hqp_hybrid.paths.PathFollower`) slows instead of the tool leaving it.
+        torque_margin: The gravity-torque margin at q: min over joints of 1 − |gᵢ(q)| / τ_max,i,
+            the share of the tightest joint's torque limit left once the arm holds its own
+            weight (what a lift-off or a retreat needs; the posture is pushed toward more of it
+            above 80 % utilisation). Below 0 the arm cannot hold itself in free space here;
+            NaN on a safe command without a usable q.
         flags: Degradations that are not faults, named on every tick they last: the wrench
             conditioning's ``"wrench_held"`` (the last good estimate is used), ``"wrench_outlier"``
             (a reading too far from the estimate was not believed), ``"wrench_stale"`` (identical
@@ -63,4 +68,5 @@ class Command:
     f_cmd: float = 0.0
     residuals: dict[str, float] = field(default_factory=dict)
     scale: float = 1.0
+    torque_margin: float = float("nan")
     flags: tuple[str, ...] = ()

@@ -23,7 +23,16 @@ class Tick:
     Jacobian out of rank, M not positive definite, a non-finite closed form).
     """
 
-    __slots__ = ("_law", "_problem", "_tau_cf", "bounds", "formulation", "ref", "state")
+    __slots__ = (
+        "_law",
+        "_problem",
+        "_tau_cf",
+        "bounds",
+        "formulation",
+        "ref",
+        "state",
+        "torque_margin",
+    )
 
     def __init__(
         self,
@@ -32,8 +41,10 @@ class Tick:
         bounds: Bounds,
         law: Callable[[RobotState, Reference], np.ndarray],
         formulation: Formulation,
+        torque_margin: float = float("nan"),
     ) -> None:
         self.state = state
+        self.torque_margin = torque_margin  # the gravity-torque margin at q (see Command)
         self.ref = ref
         self.bounds = bounds
         self.formulation = formulation
@@ -86,5 +97,6 @@ class Tick:
             f_n=self.ref.f_n,
             f_star=self.ref.f_star,
             f_cmd=f_cmd,
+            torque_margin=self.torque_margin,
             **fields,  # type: ignore[arg-type]
         )

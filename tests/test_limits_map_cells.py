@@ -128,6 +128,19 @@ def test_panda_far_026_15hz_the_planned_path_holds_force_and_geometry() -> None:
     assert lm.verdict(scaled, clipped) == "win"
 
 
+def test_panda_near_018_1hz_a_rebound_is_not_a_release() -> None:
+    """Panda, 0.18×, 1 Hz, near point: the capped arm cannot hold itself (torque margin < 0),
+    lands at 38.4 N and rebounds. Before the margin check of a release while pressing, the
+    rebound released and re-touched (3 switches against clipping's 1: a loss, time scaled
+    0.091 N / 1.57 mm); measured with it: 1 switch, 0.035 N, 1.04 mm (clipped 4.14 N, 55.8 N,
+    1.74 mm)."""
+    scaled = run("panda", 0.18, 1.0, 0, "qp+time scaling")
+    clipped = run("panda", 0.18, 1.0, 0, "clipped")
+    assert scaled["completed"] and scaled["mode_switches"] == 1, scaled["mode_switches"]
+    assert scaled["force_rms"] <= 0.06, scaled["force_rms"]
+    assert lm.verdict(scaled, clipped) == "win"
+
+
 def test_the_supervisor_variant_puts_the_floor_on_the_qp_runs_only() -> None:
     """``--supervisor`` (the map of the QP with the Supervisor floor): on for both QP variants,
     never for the clipped law (which has no QP to fall back from)."""

@@ -132,3 +132,54 @@ def test_a_release_within_the_rest_height_is_refused(robots, height, rest_height
     refused = ["release_held" in cmd.flags for cmd in cmds]
     assert any(refused) == held
     assert cmds[-1].mode == ("contact" if held else "free")
+
+
+def test_torque_margin_is_the_gravity_torque_share_left(robots) -> None:
+    """``cmd.torque_margin`` against pinocchio's inverse dynamics at rest (g(q) = rnea(q, 0, 0),
+    an independent computation): below 0 at the cap where the elbow cannot hold the arm, above
+    0 within the URDF's limits; NaN on a safe command without a usable q."""
+    import pinocchio as pin
+
+    for cap in (CAP, 1.0):
+        robot, ctrl, q, v, wrench, target = _setup(robots, cap, force=10.0)
+        cmd = ctrl.step(q, v, wrench, target)
+        zero = np.zeros(robot.nv)
+        g = pin.rnea(robot.model, robot.model.createData(), q, zero, zero)
+        expected = 1.0 - float(np.max(np.abs(g) / (cap * robot.effort_limit)))
+        assert cmd.torque_margin == pytest.approx(expected, abs=1e-9)
+        assert (cmd.torque_margin < 0.0) == (cap == CAP)
+    bad = ctrl.step(np.full(robot.nq, np.nan), v, wrench, target)
+    assert bad.fault == "nonfinite_q" and np.isnan(bad.torque_margin)
+    safe = ctrl.step(q, np.full(robot.nv, np.nan), wrench, target)
+    assert safe.fault == "nonfinite_v" and safe.torque_margin == pytest.approx(expected)
+
+
+def test_a_bounce_of_an_arm_that_cannot_hold_itself_is_not_a_release(robots) -> None:
+    """Right after a touchdown the tool bounces: f_n falls to 0 while it moves up, on the
+    surface. Free mode's check at that instant passes (its damping alone asks for a downward
+    acceleration that gravity gives for free), yet the capped arm cannot hold its weight
+    anywhere here (torque margin < 0) and would fall back: a release and a re-touch per bounce.
+    The release is refused on the margin; with the margin check blinded (a stub that reports a
+    positive margin) the same ticks release, so the free-mode check alone would let it go."""
+
+    class Blind:
+        value = 1.0
+
+        def push(self, q, limits):
+            return None
+
+    outcomes = {}
+    for blind in (False, True):
+        _, ctrl, q, v, wrench, target = _setup(robots, CAP, force=10.0)
+        assert ctrl.step(q, v, wrench, target).mode == "contact"
+        if blind:
+            ctrl._margin = Blind()
+        J = ctrl._states.compute(q, v).J[:3]
+        up = np.linalg.pinv(J) @ np.array([0.0, 0.0, 0.05])  # the tool rising at 5 cm/s
+        cmds = [ctrl.step(q, up, np.zeros(6), target) for _ in range(30)]
+        outcomes[blind] = [cmd.mode for cmd in cmds]
+        if not blind:
+            assert all(cmd.torque_margin < 0.0 for cmd in cmds)
+            assert any("release_held" in cmd.flags for cmd in cmds)
+    assert set(outcomes[False]) == {"contact"}
+    assert "free" in outcomes[True]
