@@ -52,7 +52,8 @@ class Command:
             the contact-loss policy's ``"contact_lost"``, ``"surface_missing"``,
             ``"unknown_face"`` (see :class:`~hqp_hybrid.ContactLossOptions`); the QP's
             ``"release_held"`` (f_n fell below the release level, but free mode could not hold
-            the tool off the surface within the limits: contact mode kept).
+            the tool off the surface within the limits, or, while pressing, the arm cannot hold
+            its own weight there, ``torque_margin`` < 0: contact mode kept).
     """
 
     tau: np.ndarray
