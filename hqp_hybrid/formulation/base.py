@@ -113,8 +113,11 @@ class TickProblem(ABC):
         short = []
         for level in self.qp.levels:
             r = residuals[level.name]
-            tol = 1e-6 * (1.0 + float(np.linalg.norm(level.b)))
-            if r > tol and r > float(np.linalg.norm(level.A @ x_ref - level.b)) + tol:
+            if r <= 1e-6:  # met whatever ‖b‖ is: no product needed (most levels, most ticks)
+                continue
+            b = level.b
+            tol = 1e-6 * (1.0 + math.hypot(*b.tolist()))  # a few rows: plain floats
+            if r > tol and r > math.hypot(*(np.dot(level.A, x_ref) - b).tolist()) + tol:
                 short.append(level.name)
         return tuple(short)
 
