@@ -258,3 +258,36 @@ def test_compiled_nnls_matches_scipy():
     view = B[::2, 1::2]
     assert _certificate.nnls_residual(view, c) == _certificate.nnls_residual(view.copy(), c)
     assert abs(_certificate.nnls_residual(view, c) - nnls(view, c)[1]) <= 1e-12
+
+
+def test_compiled_certificate_refuses_non_finite_data():
+    """The solver's guard keeps non-finite data away from the certificate; should some reach
+    it anyway, it certifies nothing (None), it does not crash or return a NaN point; a NaN
+    point to read a working set from suggests none."""
+    from hqp_hybrid.qp import _certificate
+
+    rng = np.random.default_rng(3)
+    A = [rng.normal(size=(3, N)), rng.normal(size=(N, N))]
+    b = [rng.normal(size=3), rng.normal(size=N)]
+    G0 = np.vstack([rng.normal(size=(P, N)), np.eye(N)])
+    lo, hi = -np.ones(P + N), np.ones(P + N)
+    E, e = np.zeros((0, N)), np.zeros(0)
+    rows, upper = np.array([0, 5]), np.array([True, False])
+    for where in ("A", "b", "G0", "hi"):
+        bad = {"A": [a.copy() for a in A], "b": [v.copy() for v in b], "G0": G0.copy(), "hi": hi}
+        if where == "A":
+            bad["A"][1][2, 3] = np.nan
+        elif where == "b":
+            bad["b"][0][1] = np.inf
+        elif where == "G0":
+            bad["G0"][5, 0] = np.nan
+        else:
+            bad["hi"] = hi.copy()
+            bad["hi"][0] = np.nan
+        out = _certificate.certify(
+            E, e, bad["A"], bad["b"], bad["G0"], lo, bad["hi"], rows, upper, 1e-9, 3
+        )
+        assert out is None, where
+        x0 = np.full(N, np.nan)  # no row is at a limit at a NaN point: the empty set is tried
+        out = _certificate.certify_at(x0, 1e-7, E, e, A, b, G0, lo, hi, 1e-9, 1)
+        assert out is None or np.isfinite(out[0]).all()
