@@ -1,4 +1,4 @@
-// The working-set certificate of the strict hierarchy, compiled (module hqp_hybrid.qp._certificate).
+// The working-set certificate of the strict hierarchy, compiled: hqp_hybrid.qp._certificate.
 //
 // Given a working set W (hard rows held at one of their limits), the hierarchy with W added to
 // the hard equalities is equality-constrained least squares, solved exactly by the null-space
@@ -129,10 +129,11 @@ double nnls_residual(const Mat& B, const Vec& c) {
     for (size_t k = 0; k < idx.size(); ++k) s(idx[k]) = sp(static_cast<Index>(k));
   };
   for (int outer = 0; outer < limit; ++outer) {
-    const Vec residual = c - B * lam;
-    const Vec w = B.transpose() * residual;
+    const Vec fit = B * lam;
+    const Vec w = B.transpose() * (c - fit);
     // the gradient's rounding grows with the sizes of c and of B λ
-    const double tiny = eps * std::max({1.0, c.cwiseAbs().maxCoeff(), (B * lam).cwiseAbs().maxCoeff()});
+    const double tiny =
+        eps * std::max({1.0, c.cwiseAbs().maxCoeff(), fit.cwiseAbs().maxCoeff()});
     Index t = -1;
     double best = tiny;
     for (Index j = 0; j < n; ++j)
@@ -155,7 +156,8 @@ double nnls_residual(const Mat& B, const Vec& c) {
           lam(j) = 0.0;
         }
     }
-    for (Index j = 0; j < n; ++j) lam(j) = passive[static_cast<size_t>(j)] ? std::max(s(j), 0.0) : 0.0;
+    for (Index j = 0; j < n; ++j)
+      lam(j) = passive[static_cast<size_t>(j)] ? std::max(s(j), 0.0) : 0.0;
   }
   return (B * lam - c).norm();
 }
@@ -365,7 +367,9 @@ NB_MODULE(_certificate, m) {
         "certify() from the working set of the rows at a limit at x0 (within at_tol).");
   m.def(
       "nnls_residual",
-      [](const Matrix2D& B, const Vector1D& c) { return nnls_residual(matrix_of(B), vector_of(c)); },
+      [](const Matrix2D& B, const Vector1D& c) {
+        return nnls_residual(matrix_of(B), vector_of(c));
+      },
       nb::arg("B"), nb::arg("c"),
       "min ‖B λ − c‖ over λ ≥ 0 (Lawson–Hanson).");
 }
