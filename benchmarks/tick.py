@@ -1,10 +1,11 @@
 """Per-tick cost of HybridController.step on the Panda, and PlaCo's DynamicsSolver as a peer.
 
 Prints median and p99 µs per tick for the closed forms K and D, QP-K and QP-D (strict and
-weighted, fast path on and off, with and without binding torque limits; the binding strict tick
-also with the level-by-level cascade instead of DAQP's hierarchical mode), each QP's ratio to the
-closed-form tick of its law measured in the same run, and PlaCo. Run: ``python benchmarks/tick.py``
-(``make bench``). Numbers on a shared 2-core machine are noisy: compare ratios within one run.
+weighted, fast path on and off, with and without binding torque limits; the fast path also with
+joint limits on; the binding strict tick also with the level-by-level cascade instead of DAQP's
+hierarchical mode), each QP's ratio to the closed-form tick of its law measured in the same run,
+and PlaCo. Run: ``python benchmarks/tick.py`` (``make bench``). Numbers on a shared 2-core
+machine are noisy: compare ratios within one run.
 """
 
 from __future__ import annotations
@@ -39,9 +40,10 @@ def qp_controller(
     torque_limits: np.ndarray | None,
     qp: hh.QPOptions,
     priorities: str = "strict",
+    limits: tuple = (),
 ) -> hh.HybridController:
     """The benchmarks' QP controller: pose task, :data:`GAINS`, no force fallback (a binding
-    tick stays a QP tick)."""
+    tick stays a QP tick); ``limits`` as the controller's argument."""
     return hh.HybridController(
         robot,
         table,
@@ -50,6 +52,7 @@ def qp_controller(
         task="pose",
         priorities=priorities,
         torque_limits=torque_limits,
+        limits=limits,
         qp=qp,
         safety=hh.SafetyOptions(force_fallback=False),
     )
@@ -150,6 +153,18 @@ def main() -> None:
                         priorities,
                     )
                     cases[label] = (ctrl, bind_ticks if binding else free_ticks)
+        # the fast path with joint limits on: it checks the closed form's q̈ rows too
+        cases[f"QP-{law} strict, fast path on, joint limits, nothing binds"] = (
+            qp_controller(
+                robot,
+                table,
+                law,
+                None,
+                hh.QPOptions(backend=args.backend),
+                limits=(hh.JointLimits(horizon=0.02),),
+            ),
+            free_ticks,
+        )
         # the binding tick with the level-by-level cascade instead of DAQP's hierarchical mode
         cases[f"QP-{law} strict, cascade, fast path off, limits bind"] = (
             qp_controller(

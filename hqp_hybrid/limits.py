@@ -155,6 +155,9 @@ class JointLimits(Limit):
 
     def __init__(self, horizon: float = 0.02) -> None:
         self.horizon = _validate.positive(horizon, "horizon", "s")
+        # the names of each side, by which joints use their position row (a few patterns per
+        # run: made once each, not on every tick)
+        self._names: dict[tuple[bytes, bytes], tuple[tuple[str, ...], tuple[str, ...]]] = {}
 
     def sides(self, robot, state, tau_prev, dt) -> Sides:
         q, v, H = state.q, state.v, self.horizon
@@ -165,15 +168,17 @@ class JointLimits(Limit):
         beyond = np.maximum(v_lo, p_lo) > np.minimum(v_hi, p_hi)
         use_p_lo = (p_lo >= v_lo) & ~beyond
         use_p_hi = (p_hi <= v_hi) & ~beyond
-        n = robot.nv
-        q_lo, q_hi = side_names("q_min", n), side_names("q_max", n)
-        s_lo, s_hi = side_names("v_min", n), side_names("v_max", n)
-        return Sides(
-            np.where(use_p_lo, p_lo, v_lo),
-            np.where(use_p_hi, p_hi, v_hi),
-            tuple(q_lo[i] if use_p_lo[i] else s_lo[i] for i in range(n)),
-            tuple(q_hi[i] if use_p_hi[i] else s_hi[i] for i in range(n)),
-        )
+        key = (use_p_lo.tobytes(), use_p_hi.tobytes())
+        names = self._names.get(key)
+        if names is None:
+            n = robot.nv
+            q_lo, q_hi = side_names("q_min", n), side_names("q_max", n)
+            s_lo, s_hi = side_names("v_min", n), side_names("v_max", n)
+            names = self._names[key] = (
+                tuple(q_lo[i] if use_p_lo[i] else s_lo[i] for i in range(n)),
+                tuple(q_hi[i] if use_p_hi[i] else s_hi[i] for i in range(n)),
+            )
+        return Sides(np.where(use_p_lo, p_lo, v_lo), np.where(use_p_hi, p_hi, v_hi), *names)
 
     def __repr__(self) -> str:
         return f"JointLimits(horizon={self.horizon!r})"

@@ -35,6 +35,7 @@ class QPPath:
     def __init__(
         self, formulation: Formulation, options: QPOptions, safety: SafetyOptions, has_qdd: bool
     ) -> None:
+        self.formulation = formulation
         self.options = options
         self.safety = safety
         self.has_qdd = has_qdd
@@ -176,9 +177,8 @@ class QPPath:
             return False
         if tick.contact and tick.force_target() != tick.ref.f_star:
             return False
-        if self.has_qdd:
-            problem = tick.problem
-            return problem.feasible(problem.x_of(tau_cf))
+        if self.has_qdd:  # the QP's q̈ rows at the closed form, without building the QP
+            return self.formulation.qdd_fits(tick.state, tick.ref, tick.bounds, tau_cf)
         return True
 
 

@@ -89,3 +89,35 @@ def test_a_build_does_not_depend_on_the_builds_before_it(panda, law, limits, pri
         # a build in the other mode leaves this tick's problem as it was
         reused.build(*tick_inputs(panda, rng, not contact, bounds))
         assert_same(arrays(problem), got)
+
+
+@pytest.mark.parametrize("law", ["K", "D"])
+def test_qdd_fits_agrees_with_the_built_problem(panda, law):
+    """The fast path's q̈ check without the QP (``Formulation.qdd_fits``) against the q̈ rows
+    of the built problem at x_of(τ) (QP-D: the bounds on x's q̈ part; QP-K: the rows
+    M⁻¹ τ of C against l, u), in both modes, for torques spread so that some ticks fit and
+    some do not. Verdicts agree wherever no q̈ row is within rounding of its limit."""
+    bounds = BoundsBuilder(panda, [TorqueLimit(10.0 * panda.effort_limit), JointLimits()], 1e-3)
+    formulation = FORMULATIONS[law](panda.nv, 6, hh.Strict(), True)
+    n = panda.nv
+    rng = np.random.default_rng(11)
+    outcomes = {True: 0, False: 0}
+    for trial in range(200):
+        contact = trial % 2 == 0
+        state, ref, b = tick_inputs(panda, rng, contact, bounds)
+        problem = formulation.build(state, ref, b)
+        qp = problem.qp
+        tau = rng.normal(scale=10.0 ** rng.uniform(-1, 2), size=n) + state.h
+        x = problem.x_of(tau)
+        if law == "D":
+            value, lo, hi = x[:n], qp.lb[:n], qp.ub[:n]
+        else:
+            k = 1 if contact else 0
+            value, lo, hi = qp.C[k:] @ x, qp.l[k:], qp.u[k:]
+        want = bool(np.all(value >= lo) and np.all(value <= hi))
+        got = formulation.qdd_fits(state, ref, b, tau)
+        if got != want:  # only where a row sits at its limit to rounding
+            gap = np.minimum(np.abs(value - lo), np.abs(value - hi)).min()
+            assert gap <= 1e-9 * (1.0 + np.abs(value).max()), (trial, gap)
+        outcomes[want] += 1
+    assert outcomes[True] >= 20 and outcomes[False] >= 20, outcomes

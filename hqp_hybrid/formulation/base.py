@@ -197,6 +197,12 @@ class Formulation(ABC):
             numpy.linalg.LinAlgError: the model is singular here (J lost rank, M not SPD).
         """
 
+    @abstractmethod
+    def qdd_fits(self, state: RobotState, ref: Reference, bounds: Bounds, tau: np.ndarray) -> bool:
+        """Whether the joint accelerations this formulation's model gives ``tau`` (N·m) lie
+        within ``bounds.qdd_lo``/``qdd_hi`` (rad/s²): the QP's q̈ rows at τ, exactly, without
+        building the QP (the fast path's check when joint limits are on)."""
+
     def ordered(self, levels: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[Level]:
         """The levels present this tick, in priority order (empty ones dropped)."""
         return [

@@ -183,6 +183,24 @@ class QPD(Formulation):
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return DTick(qp, state, tau_b, ref.nu if contact else None, unit, arrays.names)
 
+    def qdd_fits(self, state: RobotState, ref: Reference, bounds: Bounds, tau: np.ndarray) -> bool:
+        """q̈(τ) of :meth:`DTick.x_of` (τ_b = h − c_t Jᵀ S_p F_c, and in contact f from the
+        rigid contact row; M⁻¹ applied through its Cholesky factor, not formed: the same
+        numbers to rounding) within the q̈ bounds."""
+        if bounds.qdd_lo is None or bounds.qdd_hi is None:
+            return True
+        J = state.J
+        rhs = tau - (state.h - J.T @ ref.compensation)
+        if ref.normal is None:
+            qdd = state.solve_M(rhs)
+        else:
+            nu = ref.nu
+            j_nu = J.T @ nu
+            Mi_j, Mi_rhs = state.solve_M(np.column_stack((j_nu, rhs))).T
+            f = -(float(nu @ state.dJv) + float(Mi_j @ rhs)) / float(j_nu @ Mi_j)
+            qdd = Mi_rhs + Mi_j * f
+        return bool(np.isfinite(qdd).all() and _within(qdd, bounds.qdd_lo, bounds.qdd_hi))
+
     def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
         """Row names in free mode: the torque rows, then the bounds of q̈ and s."""
         return bounds.tau_pairs, [*self._qdd_names(bounds), ("s_min", "")]
@@ -195,3 +213,8 @@ class QPD(Formulation):
         if not self.qdd_limits:
             return self._no_names
         return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
+
+
+def _within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """lo ≤ v ≤ hi, exactly (no tolerance, as the QP's own check)."""
+    return not ((v < lo).any() or (v > hi).any())

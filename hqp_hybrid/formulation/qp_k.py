@@ -162,6 +162,18 @@ class QPK(Formulation):
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return KTick(qp, a_n, nu_Wh, unit, arrays.names)
 
+    def qdd_fits(self, state: RobotState, ref: Reference, bounds: Bounds, tau: np.ndarray) -> bool:
+        """The QP's q̈ rows at τ (the same arithmetic as :meth:`build`): q̈_lo + o ≤ M⁻¹ τ ≤
+        q̈_hi + o with o = M⁻¹ (h − Jᵀ F_c), the measured wrench's model of q̈."""
+        if bounds.qdd_lo is None or bounds.qdd_hi is None:
+            return True
+        M_inv = state.M_inv
+        offset = M_inv @ (state.h - state.J.T @ ref.F_c)
+        v = M_inv @ tau
+        if not np.isfinite(v).all():
+            return False
+        return not ((v < bounds.qdd_lo + offset).any() or (v > bounds.qdd_hi + offset).any())
+
     def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
         """Row names in free mode: the q̈ rows, then the bounds of τ and s."""
         return self._qdd_names(bounds), bounds.tau_pairs + self._s_names
