@@ -19,7 +19,7 @@ from hqp_hybrid.force_integral import ForceIntegral
 from hqp_hybrid.formulation import FORMULATIONS, TickProblem
 from hqp_hybrid.laws import LAWS, ReferenceBuilder
 from hqp_hybrid.limits import ForceLimit, Limit, TorqueLimit
-from hqp_hybrid.margin import TorqueMargin
+from hqp_hybrid.margin import TorqueMargin, gravity_margin
 from hqp_hybrid.normal_estimate import NormalEstimator
 from hqp_hybrid.options import (
     TASK_DIMS,
@@ -560,9 +560,7 @@ class HybridController:
             g, M = self._states.gravity(state.q), state.M
         bounds = self._bounds(None, self._tau_prev)  # no q̈ rows without a state
         tau = safe_torque(g, M, v, self._safety.safe_damping, bounds)
-        margin = (
-            1.0 - float((np.abs(g) / self._torque_limit.limits).max()) if usable else float("nan")
-        )
+        margin = gravity_margin(g, self._torque_limit.limits) if usable else float("nan")
         return Command(
             tau=tau,
             mode=self.mode,

@@ -18,6 +18,12 @@ from hqp_hybrid import _validate
 from hqp_hybrid.robot import Robot
 
 
+def gravity_margin(g: np.ndarray, limits: np.ndarray) -> float:
+    """min over joints of 1 − |gᵢ| / τ_max,i for the gravity torque g (N·m) and the torque
+    limits (N·m): below 0 the arm cannot hold its own weight."""
+    return 1.0 - float((np.abs(g) / limits).max())
+
+
 class TorqueMargin:
     """The gravity-torque margin U(q) and its gradient for one arm.
 
@@ -42,11 +48,10 @@ class TorqueMargin:
         """−k_m ∇U(q) (posture units), or None while no joint is above the threshold (or the
         push is off); sets :attr:`value`, the margin at q, in either case."""
         g = pin.computeGeneralizedGravity(self._model, self._data, q)
-        utilisation = np.abs(g) / limits
-        self.value = 1.0 - float(utilisation.max())
+        self.value = gravity_margin(g, limits)
         if self.gain == 0.0:
             return None
-        excess = utilisation - self.threshold
+        excess = np.abs(g) / limits - self.threshold
         if not (excess > 0.0).any():
             return None
         weights = np.where(excess > 0.0, excess, 0.0) * np.sign(g) / limits

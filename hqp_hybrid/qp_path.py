@@ -35,7 +35,6 @@ class QPPath:
     def __init__(
         self, formulation: Formulation, options: QPOptions, safety: SafetyOptions, has_qdd: bool
     ) -> None:
-        self.formulation = formulation
         self.options = options
         self.safety = safety
         self.has_qdd = has_qdd
@@ -178,7 +177,7 @@ class QPPath:
         if tick.contact and tick.force_target() != tick.ref.f_star:
             return False
         if self.has_qdd:  # the QP's q̈ rows at the closed form, without building the QP
-            return self.formulation.qdd_fits(tick.state, tick.ref, tick.bounds, tau_cf)
+            return tick.formulation.qdd_fits(tick.state, tick.ref, tick.bounds, tau_cf)
         return True
 
 

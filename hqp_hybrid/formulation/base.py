@@ -122,6 +122,11 @@ class TickProblem(ABC):
         return tuple(short)
 
 
+def within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """lo ≤ v ≤ hi, exactly (no tolerance, as the QP's own check of its rows)."""
+    return not ((v < lo).any() or (v > hi).any())
+
+
 def motion_met(problem: TickProblem, residuals: dict[str, float]) -> bool:
     """Whether the solution met the motion level exactly: residual ≤ 1e-6 (1 + ‖b‖), in the
     level's units (law D: m/s², rad/s²; law K: N, N·m); True when the tick has none.

@@ -29,6 +29,7 @@ from hqp_hybrid.formulation.base import (
     ModeArrays,
     TickProblem,
     column_norm,
+    within,
 )
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities
@@ -73,15 +74,10 @@ class DTick(TickProblem):
     def x_of(self, tau: np.ndarray) -> np.ndarray:
         """(q̈, f, σ) that ``tau`` produces against the rigid surface of the model: the dynamics and
         the contact row give f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν)."""
-        st = self._state
-        rhs = tau - self._tau_b
+        qdd, f = _response(self._state, self._tau_b, self._nu, tau)
         if self._nu is None:
-            return np.append(st.M_inv @ rhs, self.scale_unit)
-        nu = self._nu
-        j_nu = st.J.T @ nu
-        Mi_j = st.M_inv @ j_nu
-        f = -(nu @ st.dJv + Mi_j @ rhs) / (j_nu @ Mi_j)
-        return np.concatenate((st.M_inv @ (rhs + j_nu * f), (f, self.scale_unit)))
+            return np.append(qdd, self.scale_unit)
+        return np.concatenate((qdd, (f, self.scale_unit)))
 
 
 class QPD(Formulation):
@@ -161,7 +157,7 @@ class QPD(Formulation):
         else:
             posture[:, :n] = L_t
             np.dot(L_t, qdd0, out=b["posture"])
-        tau_b = state.h - J.T @ ref.compensation
+        tau_b = _bias(state, ref)
         C = arrays.C
         C[:, :n] = M
         ub = arrays.ub
@@ -184,22 +180,12 @@ class QPD(Formulation):
         return DTick(qp, state, tau_b, ref.nu if contact else None, unit, arrays.names)
 
     def qdd_fits(self, state: RobotState, ref: Reference, bounds: Bounds, tau: np.ndarray) -> bool:
-        """q̈(τ) of :meth:`DTick.x_of` (τ_b = h − c_t Jᵀ S_p F_c, and in contact f from the
-        rigid contact row; M⁻¹ applied through its Cholesky factor, not formed: the same
-        numbers to rounding) within the q̈ bounds."""
+        """q̈(τ) of :meth:`DTick.x_of` (the same function of the tick) within the q̈ bounds."""
         if bounds.qdd_lo is None or bounds.qdd_hi is None:
             return True
-        J = state.J
-        rhs = tau - (state.h - J.T @ ref.compensation)
-        if ref.normal is None:
-            qdd = state.solve_M(rhs)
-        else:
-            nu = ref.nu
-            j_nu = J.T @ nu
-            Mi_j, Mi_rhs = state.solve_M(np.column_stack((j_nu, rhs))).T
-            f = -(float(nu @ state.dJv) + float(Mi_j @ rhs)) / float(j_nu @ Mi_j)
-            qdd = Mi_rhs + Mi_j * f
-        return bool(np.isfinite(qdd).all() and _within(qdd, bounds.qdd_lo, bounds.qdd_hi))
+        nu = None if ref.normal is None else ref.nu
+        qdd, _ = _response(state, _bias(state, ref), nu, tau)
+        return bool(np.isfinite(qdd).all() and within(qdd, bounds.qdd_lo, bounds.qdd_hi))
 
     def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
         """Row names in free mode: the torque rows, then the bounds of q̈ and s."""
@@ -215,6 +201,21 @@ class QPD(Formulation):
         return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
 
 
-def _within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
-    """lo ≤ v ≤ hi, exactly (no tolerance, as the QP's own check)."""
-    return not ((v < lo).any() or (v > hi).any())
+def _bias(state: RobotState, ref: Reference) -> np.ndarray:
+    """τ_b = h − c_t Jᵀ S_p F_c (N·m): τ(x) = M q̈ − Jᵀ ν f + τ_b."""
+    return state.h - state.J.T @ ref.compensation
+
+
+def _response(
+    state: RobotState, tau_b: np.ndarray, nu: np.ndarray | None, tau: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """(q̈, f) that ``tau`` produces against the rigid surface of the model (f = 0 in free
+    mode, ``nu`` None): f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν), M⁻¹ applied
+    through its Cholesky factor."""
+    rhs = tau - tau_b
+    if nu is None:
+        return state.solve_M(rhs), 0.0
+    j_nu = state.J.T @ nu
+    Mi_j, Mi_rhs = state.solve_M(np.column_stack((j_nu, rhs))).T
+    f = -(float(nu @ state.dJv) + float(Mi_j @ rhs)) / float(j_nu @ Mi_j)
+    return Mi_rhs + Mi_j * f, f

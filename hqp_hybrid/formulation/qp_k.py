@@ -23,7 +23,14 @@ import numpy as np
 from scipy.linalg import lapack
 
 from hqp_hybrid.bounds import Bounds
-from hqp_hybrid.formulation.base import Dims, Formulation, ModeArrays, TickProblem, column_norm
+from hqp_hybrid.formulation.base import (
+    Dims,
+    Formulation,
+    ModeArrays,
+    TickProblem,
+    column_norm,
+    within,
+)
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities
 from hqp_hybrid.qp import Problem
@@ -170,9 +177,8 @@ class QPK(Formulation):
         M_inv = state.M_inv
         offset = M_inv @ (state.h - state.J.T @ ref.F_c)
         v = M_inv @ tau
-        if not np.isfinite(v).all():
-            return False
-        return not ((v < bounds.qdd_lo + offset).any() or (v > bounds.qdd_hi + offset).any())
+        lo, hi = bounds.qdd_lo + offset, bounds.qdd_hi + offset
+        return bool(np.isfinite(v).all() and within(v, lo, hi))
 
     def _names_free(self, bounds: Bounds) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
         """Row names in free mode: the q̈ rows, then the bounds of τ and s."""

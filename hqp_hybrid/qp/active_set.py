@@ -31,8 +31,9 @@ the cascade saves). Strict priorities only: with weighted ones the cascade is on
 The numerics are compiled (``cpp/certificate.cpp``, the extension module
 ``hqp_hybrid.qp._certificate``, built with the package): ranks, null spaces and minimum-norm
 solutions from Householder QR with column pivoting (a pivot counts above 1e-10 of the largest),
-and the non-negative least squares. The same steps in numpy and scipy took about 10× as long
-(20-25 small LAPACK calls of 1.5-3 µs each); this module only passes the arrays.
+and the non-negative least squares. The same steps in numpy and scipy took about 5× as long
+(254 against 47 µs per call on the binding problems of the tick benchmark); this module only
+passes the arrays.
 """
 
 from __future__ import annotations
