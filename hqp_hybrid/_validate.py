@@ -42,6 +42,14 @@ def count(value: Any, name: str, minimum: int = 1) -> int:
     return int(value)
 
 
+def finite(a: np.ndarray) -> bool:
+    """Whether every entry of the float array ``a`` is finite.
+
+    Through plain floats: on the few entries of a tick's vectors this is several times faster
+    than ``np.isfinite(a).all()`` (two numpy calls and a reduction)."""
+    return all(map(math.isfinite, a.ravel().tolist()))
+
+
 def vector(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     """A float64 copy of ``value`` with ``shape`` (a caller's buffer reused later cannot change
     it); :class:`InvalidType` when it is not numeric, :class:`InvalidArgument` on a bad shape."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -36,14 +37,19 @@ class Bounds:
     qdd_hi_names: tuple[str, ...] | None = None
     max_force: float | None = None
     tau_pairs: list[tuple[str, str]] = field(init=False, repr=False)
+    _tau_lists: tuple[list[float], list[float]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         pairs = list(zip(self.tau_lo_names, self.tau_hi_names, strict=True))
         object.__setattr__(self, "tau_pairs", pairs)
+        # plain floats for outside(): a handful of comparisons, cheaper than numpy's
+        object.__setattr__(self, "_tau_lists", (self.tau_lo.tolist(), self.tau_hi.tolist()))
 
     def outside(self, tau: np.ndarray) -> bool:
         """Whether ``tau`` leaves [tau_lo, tau_hi] on some joint."""
-        return bool((tau < self.tau_lo).any() or (tau > self.tau_hi).any())
+        lo, hi = self._tau_lists
+        t = tau.tolist()
+        return any(map(operator.lt, t, lo)) or any(map(operator.gt, t, hi))
 
     def clip(self, tau: np.ndarray) -> np.ndarray:
         """``tau`` clipped to [tau_lo, tau_hi]."""

@@ -85,12 +85,15 @@ class ContactLossPolicy:
         force, in contact its part tangent to the modelled surface (the surface's own share is
         along ν plus friction); either is an unknown face when it exceeds ``face_force`` and lies
         more than ``face_angle`` from ν (in contact: exceeds tan(face_angle) · f_n)."""
-        force = wrench[:3]
-        f_n = float(normal @ force)
-        face_force = force - f_n * normal if in_contact else force
-        size = math.sqrt(float(face_force @ face_force))
+        fx, fy, fz = wrench[:3].tolist()  # plain floats for the common tick's few products
+        nx, ny, nz = normal.tolist()
+        f_n = nx * fx + ny * fy + nz * fz
+        if in_contact:
+            fx, fy, fz = fx - f_n * nx, fy - f_n * ny, fz - f_n * nz
+        size = math.sqrt(fx * fx + fy * fy + fz * fz)
         if size <= 0.5 * self.options.face_force and self._face is None:
             return None  # the common tick: nothing near a face
+        face_force = np.array([fx, fy, fz])
         if in_contact:
             far = size > self._tan_face * max(f_n, 0.0)
         else:

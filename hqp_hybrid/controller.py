@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -379,9 +380,9 @@ class HybridController:
         _validate.instance(target, Target, "target")
         if self.m == 6 and target.rotation is None:
             raise InvalidArgument("target.rotation is required with task='pose'")
-        if not np.isfinite(q).all():
+        if not _validate.finite(q):
             cmd = self._safe(None, v, "nonfinite_q")
-        elif not np.isfinite(v).all():
+        elif not _validate.finite(v):
             cmd = self._safe(self._states.compute(q, np.zeros(self.n)), v, "nonfinite_v")
         else:
             state = self._states.compute(q, v)
@@ -411,7 +412,7 @@ class HybridController:
         if not self._continuous:
             self._new_stream()
         if self._sensing is None:
-            if np.isfinite(raw).all():
+            if _validate.finite(raw):
                 return Conditioned(raw)
             return Conditioned(None, (), "nonfinite_wrench")
         try:
@@ -545,8 +546,8 @@ class HybridController:
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""
         grad = np.asarray(self.surface.gradient(x), dtype=float)
-        norm = float(np.linalg.norm(grad))
-        if not (np.isfinite(norm) and norm >= _EPS_NORMAL):
+        norm = math.hypot(*grad.tolist())
+        if not (math.isfinite(norm) and norm >= _EPS_NORMAL):
             raise _Singular("the surface normal is undefined here")
         return grad / norm
 
@@ -579,4 +580,4 @@ def _finite_target(target: Target) -> bool:
         target.rotation,
         target.angular_velocity,
     )
-    return np.isfinite(target.force) and all(a is None or np.isfinite(a).all() for a in arrays)
+    return math.isfinite(target.force) and all(a is None or _validate.finite(a) for a in arrays)

@@ -21,7 +21,7 @@ from hqp_hybrid.robot import Robot
 def gravity_margin(g: np.ndarray, limits: np.ndarray) -> float:
     """min over joints of 1 − |gᵢ| / τ_max,i for the gravity torque g (N·m) and the torque
     limits (N·m): below 0 the arm cannot hold its own weight."""
-    return 1.0 - float((np.abs(g) / limits).max())
+    return 1.0 - max((np.abs(g) / limits).tolist())
 
 
 class TorqueMargin:
@@ -49,11 +49,9 @@ class TorqueMargin:
         push is off); sets :attr:`value`, the margin at q, in either case."""
         g = pin.computeGeneralizedGravity(self._model, self._data, q)
         self.value = gravity_margin(g, limits)
-        if self.gain == 0.0:
+        if self.gain == 0.0 or 1.0 - self.value <= self.threshold:  # no uᵢ above ρ
             return None
         excess = np.abs(g) / limits - self.threshold
-        if not (excess > 0.0).any():
-            return None
         weights = np.where(excess > 0.0, excess, 0.0) * np.sign(g) / limits
         dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
         return -self.gain * (dg.T @ weights)

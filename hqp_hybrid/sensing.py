@@ -145,7 +145,7 @@ class WrenchConditioner:
         self._held = 0
         self._held_fault: str | None = None
         self._rejected = 0
-        self._last_raw: np.ndarray | None = None
+        self._last_raw: list[float] | None = None
         self._repeats = 0
 
     def tare(self) -> None:
@@ -166,16 +166,17 @@ class WrenchConditioner:
                 above ``free_distance``.
         """
         opts = self.options
-        finite = math.isfinite(float(wrench.sum()))  # NaN and inf propagate through the sum
+        raw = wrench.tolist()  # six plain floats: the checks below are cheaper on them
+        finite = all(map(math.isfinite, raw))
         stale = False
         if finite and in_contact and self._last_raw is not None:
-            same = bool((wrench == self._last_raw).all()) and bool(wrench.any())
+            same = raw == self._last_raw and any(raw)
             self._repeats = self._repeats + 1 if same else 0
             stale = self._repeats + 1 >= opts.stale_ticks
         elif finite:
             self._repeats = 0
         if finite:
-            self._last_raw = wrench.copy()
+            self._last_raw = raw
         if not finite or stale:
             fault = "nonfinite_wrench" if not finite else "stale_wrench"
             return self._hold(fault, "wrench_stale" if stale else None)
@@ -238,17 +239,16 @@ class Continuity:
     def __init__(self, tolerance: float, dt: float) -> None:
         self.tolerance = tolerance
         self.dt = dt
-        self._q: np.ndarray | None = None
-        self._v = np.zeros(0)
+        self._predicted: np.ndarray | None = None  # q_prev + q̇_prev dt
 
     def check(self, q: np.ndarray, v: np.ndarray) -> bool:
         """Whether (q, v) follows the last call's; records them for the next call."""
-        ok = self._q is not None and (
-            float(np.abs(q - self._q - self._v * self.dt).max()) <= self.tolerance
-        )
-        self._q, self._v = q.copy(), v.copy()  # copies: the caller may reuse its buffers
+        predicted = self._predicted
+        ok = predicted is not None and (max(map(abs, (q - predicted).tolist())) <= self.tolerance)
+        self._predicted = v * self.dt  # a new array: the caller may reuse its buffers
+        self._predicted += q
         return ok
 
     def reset(self) -> None:
         """The next tick starts a new motion."""
-        self._q = None
+        self._predicted = None

@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hqp_hybrid import _validate
 from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.errors import _Singular
 from hqp_hybrid.formulation import Formulation, TickProblem
@@ -65,7 +66,7 @@ class Tick:
                 tau = self._law(self.state, self.ref)
             except np.linalg.LinAlgError:
                 raise _Singular("the closed form is undefined here") from None
-            if not np.isfinite(tau).all():
+            if not _validate.finite(tau):
                 raise _Singular("the closed form is not finite here")
             self._tau_cf = tau
         return self._tau_cf
