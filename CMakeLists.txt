@@ -1,4 +1,5 @@
-# The compiled part of hqp_hybrid: the working-set certificate of the QP layer.
+# The compiled parts of hqp_hybrid: the working-set certificate of the QP layer, and the
+# closed-form laws with their per-tick references.
 cmake_minimum_required(VERSION 3.18...3.31)
 project(hqp_hybrid LANGUAGES CXX)
 
@@ -18,12 +19,28 @@ if(NOT eigen_found EQUAL 0)
   message(FATAL_ERROR "Eigen's headers not found (the cmeel-eigen wheel provides them)")
 endif()
 
+# numpy's C API headers (the laws read and make their arrays through it: cheaper per array).
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c "import numpy; print(numpy.get_include())"
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE NUMPY_INCLUDE_DIR
+  RESULT_VARIABLE numpy_found)
+if(NOT numpy_found EQUAL 0)
+  message(FATAL_ERROR "numpy's headers not found (numpy is a build requirement)")
+endif()
+
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
-nanobind_add_module(_certificate NB_STATIC cpp/certificate.cpp)
-target_compile_features(_certificate PRIVATE cxx_std_17)
-target_include_directories(_certificate SYSTEM PRIVATE "${EIGEN_INCLUDE_DIR}")
-target_compile_definitions(_certificate PRIVATE EIGEN_MPL2_ONLY)
-install(TARGETS _certificate LIBRARY DESTINATION hqp_hybrid/qp)
+# one nanobind module from one source, installed into a package folder
+function(hqp_module name source destination)
+  nanobind_add_module(${name} NB_STATIC ${source})
+  target_compile_features(${name} PRIVATE cxx_std_17)
+  target_include_directories(${name} SYSTEM PRIVATE "${EIGEN_INCLUDE_DIR}")
+  target_compile_definitions(${name} PRIVATE EIGEN_MPL2_ONLY)
+  install(TARGETS ${name} LIBRARY DESTINATION ${destination})
+endfunction()
+
+hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
+hqp_module(_laws cpp/laws.cpp hqp_hybrid)
+target_include_directories(_laws SYSTEM PRIVATE "${NUMPY_INCLUDE_DIR}")

@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 
 # the compiled certificate (cpp/) is built by the install: a C++17 compiler is needed, CMake and
 # the headers come from the package registry
-$(STAMP): pyproject.toml CMakeLists.txt $(wildcard cpp/*.cpp)
+$(STAMP): pyproject.toml CMakeLists.txt $(wildcard cpp/*.cpp cpp/*.hpp)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[sim,dev]"

@@ -22,11 +22,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
-from scipy.linalg import lapack
 
+from hqp_hybrid import _laws
 from hqp_hybrid.config import Gains, Target
-from hqp_hybrid.selection import padded_normal, tangent_basis
+from hqp_hybrid.selection import tangent_basis
 from hqp_hybrid.state import RobotState
 
 
@@ -69,14 +68,6 @@ class Reference:
         return tangent_basis(self.normal, m)
 
 
-def _clamp_norm(v: np.ndarray, i: int, j: int, limit: float) -> None:
-    """Scale v[i:j] in place so that its norm is at most ``limit``."""
-    part = v[i:j]
-    norm = math.sqrt(float(np.dot(part, part)))
-    if norm > limit:
-        v[i:j] *= limit / norm
-
-
 class ReferenceBuilder:
     """Builds each tick's :class:`Reference`; the gain vectors are made once."""
 
@@ -99,8 +90,6 @@ class ReferenceBuilder:
         self.q_posture = q_posture
         self.kp = np.array([gains.kp] * 3 + [gains.kr] * (m - 3))
         self.kd = np.array([gains.kd] * 3 + [gains.kw] * (m - 3))
-        self._eye = np.eye(m)
-        self._zeros = np.zeros(m)
 
     def build(
         self,
@@ -118,45 +107,40 @@ class ReferenceBuilder:
         ``normal`` is ν in contact mode and None in free mode; ``wrench`` is F_c (m entries);
         ``posture_push`` is added to the posture reference (the torque-margin push), if given;
         ``integral`` is the force loop's integral term k_i ∫(f_d − f_n) dt (N), added to f* in
-        contact.
+        contact. One compiled call (``cpp/laws.cpp``) computes them all.
+
+        Raises:
+            ValueError: m = 6 without ``target_rotation``, or a shape that does not match.
         """
-        gains, m = self.gains, self.m
-        e = np.empty(m)
-        e[:3] = target.position
-        e[:3] -= state.position
-        edot = -state.twist
-        if target.velocity is not None:
-            edot[:3] += target.velocity
-        if m == 6:
-            e[3:] = pin.log3(target_rotation @ state.rotation.T)
-            if target.angular_velocity is not None:
-                edot[3:] += target.angular_velocity
-        if self.max_error is not None:
-            _clamp_norm(e, 0, 3, self.max_error)
-        if m == 6 and self.max_rotation_error is not None:
-            _clamp_norm(e, 3, 6, self.max_rotation_error)
-        w_p = self.kp * e
-        edot *= self.kd
-        w_p += edot
-        damping = -self.kd * state.twist
-        a_p = w_p.copy()
-        if target.acceleration is not None:
-            a_p[:3] += target.acceleration
-        if normal is None:
-            nu = self._zeros
-            S_p = self._eye
-            f_star = 0.0
-        else:
-            nu = padded_normal(normal, m)
-            S_p = self._eye - nu[:, None] * nu
-            f_d = float(target.force)
-            f_star = f_d + gains.kf * (f_d - f_n) + gains.dn * float(normal @ state.twist[:3])
-            f_star += integral
-        posture = self.q_posture - state.q
-        posture *= gains.kq
-        posture -= gains.dq * state.v
-        if posture_push is not None:
-            posture += posture_push
+        gains = self.gains
+        nu, S_p, w_p, damping, a_p, f_star, posture, compensation = _laws.reference(
+            state.position,
+            state.rotation,
+            state.twist,
+            state.q,
+            state.v,
+            target.position,
+            target.velocity,
+            target.acceleration,
+            target_rotation if self.m == 6 else None,
+            target.angular_velocity,
+            normal,
+            wrench,
+            float(target.force),
+            f_n,
+            integral,
+            self.kp,
+            self.kd,
+            self.q_posture,
+            gains.kq,
+            gains.dq,
+            gains.kf,
+            gains.dn,
+            gains.ct,
+            math.inf if self.max_error is None else self.max_error,
+            math.inf if self.max_rotation_error is None else self.max_rotation_error,
+            posture_push,
+        )
         return Reference(
             normal=normal,
             nu=nu,
@@ -168,7 +152,7 @@ class ReferenceBuilder:
             F_c=wrench,
             f_n=f_n,
             posture=posture,
-            compensation=gains.ct * (S_p @ wrench),
+            compensation=compensation,
         )
 
 
@@ -190,43 +174,36 @@ def make_reference(
 def law_k(state: RobotState, ref: Reference) -> np.ndarray:
     """Law K: τ = h + Jᵀ F_cmd + N_K τ_post (N·m).
 
-    Computed as h + Jᵀ (F_cmd − (J Jᵀ)⁻¹ J τ_post) + τ_post, the same expression expanded.
+    Computed as h + Jᵀ (F_cmd − (J Jᵀ)⁻¹ J τ_post) + τ_post, the same expression expanded, in
+    one compiled call (``cpp/laws.cpp``; J Jᵀ by Cholesky, LU when that fails: a singular
+    J Jᵀ gives a non-finite τ).
     """
-    J = state.J
-    F_cmd = ref.S_p @ ref.w_p - ref.f_star * ref.nu - ref.compensation
-    post = ref.posture
-    return state.h + J.T @ (F_cmd - _spd_solve(J @ J.T, J @ post)) + post
+    return _laws.law_k(
+        state.J, state.h, ref.S_p, ref.w_p, ref.f_star, ref.nu, ref.compensation, ref.posture
+    )
 
 
 def law_d(state: RobotState, ref: Reference) -> np.ndarray:
     """Law D: τ = h + Jᵀ F_dyn + N_Dᵀ M q̈₀ (N·m).
 
     Computed as h + Jᵀ (Λ (S_p a_p − J̇q̇ − J q̈₀) − f* ν − c_t S_p F_c) + M q̈₀, the same
-    expression expanded (Jᵀ Λ J M⁻¹ M q̈₀ = Jᵀ Λ J q̈₀), with one solve by Λ⁻¹ = J M⁻¹ Jᵀ.
+    expression expanded (Jᵀ Λ J M⁻¹ M q̈₀ = Jᵀ Λ J q̈₀), with one solve by Λ⁻¹ = J M⁻¹ Jᵀ, in
+    one compiled call (``cpp/laws.cpp``; M⁻¹ through the state's Cholesky factor, Λ⁻¹ by
+    Cholesky, LU when that fails: a singular system gives a non-finite τ).
     """
-    J = state.J
-    post = ref.posture
-    Lam_inv = J @ state.solve_M(J.T)
-    r = ref.S_p @ ref.a_p
-    r -= state.dJv
-    r -= J @ post
-    F = _spd_solve(Lam_inv, r)
-    F -= ref.f_star * ref.nu
-    F -= ref.compensation
-    tau = J.T @ F
-    tau += state.h
-    tau += state.M @ post
-    return tau
-
-
-def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """A⁻¹ b for a symmetric positive definite A, by Cholesky (LAPACK ``dposv``); LU
-    (``numpy.linalg.solve``, which raises ``LinAlgError`` when A is singular) when the
-    Cholesky factorisation fails."""
-    _, x, info = lapack.dposv(A, b)
-    if info != 0:
-        return np.linalg.solve(A, b)
-    return x
+    return _laws.law_d(
+        state.J,
+        state.M,
+        state.M_chol,
+        state.h,
+        state.dJv,
+        ref.S_p,
+        ref.a_p,
+        ref.f_star,
+        ref.nu,
+        ref.compensation,
+        ref.posture,
+    )
 
 
 #: The closed-form laws by name.

@@ -128,3 +128,158 @@ def test_force_loop_matches_design(robots):
     assert ref.f_star == pytest.approx(10 + 1.0 * 3 + 60.0 * (nu @ st.twist))
     free = make_reference(st, target, g, None, np.zeros(3), 7.0, home)
     assert free.f_star == 0.0 and np.array_equal(free.S_p, np.eye(3))
+
+
+def _reference_by_numpy(st, target, gains, normal, F_c, f_n, q0, rot, clamp, push, integral):
+    """The references of one tick written out in numpy from their definitions (laws.py)."""
+    m = st.twist.shape[0]
+    kp = np.array([gains.kp] * 3 + [gains.kr] * (m - 3))
+    kd = np.array([gains.kd] * 3 + [gains.kw] * (m - 3))
+    e = np.zeros(m)
+    e[:3] = target.position - st.position
+    edot = -st.twist.copy()
+    if target.velocity is not None:
+        edot[:3] += target.velocity
+    if m == 6:
+        e[3:] = pin.log3(rot @ st.rotation.T)
+        if target.angular_velocity is not None:
+            edot[3:] += target.angular_velocity
+    for part, limit in ((slice(0, 3), clamp[0]), (slice(3, 6), clamp[1])):
+        norm = np.linalg.norm(e[part])
+        if limit is not None and norm > limit and e[part].size:
+            e[part] *= limit / norm
+    w_p = kp * e + kd * edot
+    a_p = w_p.copy()
+    if target.acceleration is not None:
+        a_p[:3] += target.acceleration
+    nu = np.zeros(m)
+    f_star = 0.0
+    if normal is not None:
+        nu[:3] = normal
+        f_d = target.force
+        f_star = f_d + gains.kf * (f_d - f_n) + gains.dn * normal @ st.twist[:3] + integral
+    S_p = np.eye(m) - np.outer(nu, nu)
+    posture = gains.kq * (q0 - st.q) - gains.dq * st.v + (0 if push is None else push)
+    return {
+        "nu": nu,
+        "S_p": S_p,
+        "w_p": w_p,
+        "damping": -kd * st.twist,
+        "a_p": a_p,
+        "f_star": f_star,
+        "posture": posture,
+        "compensation": gains.ct * S_p @ F_c,
+    }
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reference_matches_its_definitions(robots, task):
+    """The compiled references against numpy and pinocchio's log3, with and without contact,
+    the target's optional parts, the error clamps, the posture push and the integral."""
+    from hqp_hybrid.laws import ReferenceBuilder
+
+    robot = robots["panda"]
+    m = TASKS[task]
+    rng = np.random.default_rng(12)
+    states = StateComputer(robot, m)
+    for trial in range(40):
+        q, v = random_state(robot, rng)
+        st = states.compute(q, v)
+        optional = trial % 2 == 0
+        target = Target(
+            position=st.position + rng.normal(scale=0.05, size=3),
+            velocity=rng.normal(scale=0.1, size=3) if optional else None,
+            acceleration=rng.normal(scale=0.5, size=3) if optional else None,
+            angular_velocity=rng.normal(scale=0.2, size=3) if optional else None,
+            force=rng.uniform(0, 20),
+        )
+        rot = pin.exp3(rng.normal(scale=1.0, size=3)) @ st.rotation if m == 6 else None
+        normal = None
+        if trial % 3:
+            normal = rng.normal(size=3)
+            normal /= np.linalg.norm(normal)
+        F_c = rng.normal(scale=5.0, size=m)
+        f_n = float(rng.uniform(0, 15))
+        clamp = (0.02, 0.3) if trial % 4 == 1 else (None, None)
+        push = rng.normal(size=robot.nv) if trial % 5 == 0 else None
+        integral = float(rng.normal())
+        builder = ReferenceBuilder(GAINS, m, robot.q_home, *clamp)
+        ref = builder.build(st, target, normal, F_c, f_n, rot, push, integral)
+        want = _reference_by_numpy(
+            st, target, GAINS, normal, F_c, f_n, robot.q_home, rot, clamp, push, integral
+        )
+        for name, value in want.items():
+            got = getattr(ref, name)
+            assert np.allclose(got, value, rtol=1e-12, atol=1e-12), (trial, name)
+        assert ref.normal is normal and ref.F_c is F_c and ref.f_n == f_n
+
+
+def test_rotation_error_near_a_half_turn(robots):
+    """log(R_d Rᵀ) where the rotation error approaches π (and at 0): pinocchio's log3."""
+    from hqp_hybrid.laws import ReferenceBuilder
+
+    robot = robots["panda"]
+    st = StateComputer(robot, 6).compute(robot.q_home, np.zeros(robot.nv))
+    target = Target(position=st.position)
+    gains = Gains(kp=0, kd=0, kr=1, kw=0, kq=0, dq=0, kf=0, dn=0, ct=0)
+    builder = ReferenceBuilder(gains, 6, robot.q_home)
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    for angle in (0.0, 1e-9, 1e-4, 1.0, 3.0, np.pi - 1e-6, np.pi - 1e-9):
+        rot = pin.exp3(angle * axis) @ st.rotation
+        ref = builder.build(st, target, None, np.zeros(6), 0.0, rot)
+        want = pin.log3(rot @ st.rotation.T)
+        assert np.allclose(ref.w_p[3:], want, atol=1e-9), angle
+
+
+def test_compiled_laws_name_a_bad_argument(robots):
+    """A wrong shape or dtype reaching the compiled laws raises, naming the argument."""
+    from hqp_hybrid import _laws
+
+    robot = robots["panda"]
+    rng = np.random.default_rng(13)
+    _, _, st, ref = random_setup(robot, 6, rng, GAINS)
+    args = dict(
+        J=st.J, M=st.M, M_chol=st.M_chol, h=st.h, dJv=st.dJv, S_p=ref.S_p, a_p=ref.a_p,
+        f_star=ref.f_star, nu=ref.nu, compensation=ref.compensation, posture=ref.posture,
+    )  # fmt: skip
+    assert np.allclose(_laws.law_d(**args), law_d(st, ref))
+    with pytest.raises(ValueError, match="posture"):
+        _laws.law_d(**{**args, "posture": ref.posture[:3]})
+    with pytest.raises(ValueError, match="S_p"):
+        _laws.law_d(**{**args, "S_p": np.eye(3)})
+    with pytest.raises(TypeError, match="dJv"):
+        _laws.law_d(**{**args, "dJv": ref.nu.astype(np.float32)})
+    with pytest.raises(TypeError, match="M"):
+        _laws.law_d(**{**args, "M": [[1.0]]})
+    with pytest.raises(ValueError, match="R_d"):
+        from hqp_hybrid.laws import ReferenceBuilder
+
+        ReferenceBuilder(GAINS, 6, robot.q_home).build(
+            st, Target(position=st.position), None, np.zeros(6), 0.0, None
+        )
+
+
+def test_law_d_without_a_cholesky_factor_and_when_singular(robots):
+    """Without M's Cholesky factor law D solves with M itself (the same τ); a tool Jacobian
+    out of rank gives a non-finite τ, which the tick reports as singular."""
+    from hqp_hybrid.errors import _Singular
+    from hqp_hybrid.state import RobotState
+    from hqp_hybrid.tick import Tick
+
+    robot = robots["panda"]
+    rng = np.random.default_rng(14)
+    for _ in range(5):
+        _, _, st, ref = random_setup(robot, 6, rng, GAINS)
+        plain = RobotState(st.q, st.v, st.M, None, st.h, st.J, st.dJv, st.position,
+                           st.rotation, st.twist)  # fmt: skip
+        tau = law_d(st, ref)
+        assert np.allclose(law_d(plain, ref), tau, rtol=1e-9, atol=1e-9)
+    J = st.J.copy()
+    J[5] = 0.0  # out of rank
+    broken = RobotState(st.q, st.v, st.M, st.M_chol, st.h, J, st.dJv, st.position,
+                        st.rotation, st.twist)  # fmt: skip
+    for law in (law_d, law_k):
+        assert not np.isfinite(law(broken, ref)).all()
+        tick = Tick(broken, ref, None, law, None)  # type: ignore[arg-type]
+        with pytest.raises(_Singular):
+            _ = tick.closed_form

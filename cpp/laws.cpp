@@ -1,0 +1,182 @@
+// The closed-form laws and their per-tick references, compiled: hqp_hybrid._laws.
+//
+// One call per tick for the references (errors, a_p, f*, the posture reference) and one for
+// each law, instead of some thirty numpy operations on vectors of 3 to 7 entries, whose call
+// overhead is most of their cost. The math is the one documented in hqp_hybrid/laws.py:
+//
+//   e = (x_d − x, log(R_d Rᵀ)),  ė = (v_d, ω_d) − J q̇,  w_p = K_p e + K_d ė,  a_p = w_p + (a_d, 0)
+//   ν padded to m, S_p = I − ν νᵀ, f* = f_d + k_f (f_d − f_n) + d_n ν·ẋ + I_f   (free: ν = 0,
+//   S_p = I, f* = 0),  q̈₀ = k_q (q₀ − q) − d_q q̇ (+ push),  compensation = c_t S_p F_c
+//
+//   law K: τ = h + Jᵀ (S_p w_p − f* ν − comp − (J Jᵀ)⁻¹ J τ_post) + τ_post
+//   law D: τ = h + Jᵀ (Λ (S_p a_p − J̇q̇ − J q̈₀) − f* ν − comp) + M q̈₀,  Λ⁻¹ = J M⁻¹ Jᵀ
+//
+// M⁻¹ comes from the tick's Cholesky factor when it has one; the symmetric positive definite
+// solves fall back to LU (a singular system gives a non-finite τ, which the caller reports).
+#include "numpy_views.hpp"
+
+#include <Eigen/Dense>
+
+#include <cmath>
+#include <optional>
+
+namespace nb = nanobind;
+namespace nv = numpy_views;
+using Eigen::Index;
+using Mat = Eigen::MatrixXd;
+using Vec = Eigen::VectorXd;
+using nb::handle;
+
+namespace {
+
+// A⁻¹ b for a symmetric A expected positive definite: Cholesky, else LU.
+template <class A, class B>
+Mat spd_solve(const A& a, const B& b) {
+  const Mat dense = a;
+  Eigen::LLT<Mat> llt(dense);
+  if (llt.info() == Eigen::Success) return llt.solve(b);
+  return Eigen::PartialPivLU<Mat>(dense).solve(b);
+}
+
+// log of a rotation matrix: the rotation vector θ u (rad), through the unit quaternion (accurate
+// near 0 and near π).
+Eigen::Vector3d log3(const Eigen::Matrix3d& R) {
+  Eigen::Quaterniond quat(R);
+  if (quat.w() < 0.0) quat.coeffs() = -quat.coeffs();
+  const Eigen::Vector3d v = quat.vec();
+  const double s = v.norm();
+  if (s < 1e-12) return 2.0 * v / quat.w();  // θ u = 2 v (1 + O(θ²))
+  return (2.0 * std::atan2(s, quat.w()) / s) * v;
+}
+
+template <class V>
+void clamp_norm(V&& e, double limit) {
+  const double norm = e.norm();
+  if (norm > limit) e *= limit / norm;
+}
+
+// (nu, S_p, w_p, damping, a_p, f_star, posture, compensation) of one tick; m = size of twist.
+nb::tuple reference(handle position, handle rotation, handle twist, handle q, handle v,
+                    handle x_d, handle v_d, handle a_d, handle R_d, handle w_d, handle normal,
+                    handle wrench, double f_d, double f_n, double integral, handle kp, handle kd,
+                    handle q_posture, double kq, double dq, double kf, double dn, double ct,
+                    double max_error, double max_rotation_error, handle push) {
+  const auto tw = nv::vector(twist, -1, "twist");
+  const Index m = tw.size();
+  if (m != 3 && m != 6) throw nb::value_error("twist must have 3 or 6 entries");
+  const auto qv = nv::vector(q, -1, "q");
+  const Index n = qv.size();
+  const auto x = nv::vector(position, 3, "position");
+  const auto R = nv::matrix(rotation, 3, 3, "rotation");
+  const auto vv = nv::vector(v, n, "v");
+  const auto xd = nv::vector(x_d, 3, "x_d");
+  const auto vd = nv::optional_vector(v_d, 3, "v_d");
+  const auto ad = nv::optional_vector(a_d, 3, "a_d");
+  const auto wd = nv::optional_vector(w_d, 3, "w_d");
+  const auto nrm = nv::optional_vector(normal, 3, "normal");
+  const auto F_c = nv::vector(wrench, m, "wrench");
+  const auto Kp = nv::vector(kp, m, "kp");
+  const auto Kd = nv::vector(kd, m, "kd");
+  const auto q0 = nv::vector(q_posture, n, "q_posture");
+  const auto pushed = nv::optional_vector(push, n, "push");
+
+  Vec e(m);
+  e.head<3>() = xd - x;
+  Vec edot = -tw;
+  if (vd) edot.head<3>() += *vd;
+  if (m == 6) {
+    const auto Rd = nv::optional_matrix(R_d, 3, 3, "R_d");
+    if (!Rd) throw nb::value_error("R_d is required with m = 6");
+    e.tail<3>() = log3(*Rd * R.transpose());
+    if (wd) edot.tail<3>() += *wd;
+    clamp_norm(e.tail<3>(), max_rotation_error);
+  }
+  clamp_norm(e.head<3>(), max_error);
+  auto [w_p_obj, w_p] = nv::new_vector(m);
+  auto [damping_obj, damping] = nv::new_vector(m);
+  auto [a_p_obj, a_p] = nv::new_vector(m);
+  auto [nu_obj, nu] = nv::new_vector(m);
+  auto [S_p_obj, S_p] = nv::new_matrix(m, m);
+  auto [posture_obj, posture] = nv::new_vector(n);
+  auto [comp_obj, compensation] = nv::new_vector(m);
+  w_p = Kp.cwiseProduct(e) + Kd.cwiseProduct(edot);
+  damping = -Kd.cwiseProduct(tw);
+  a_p = w_p;
+  if (ad) a_p.head<3>() += *ad;
+  nu.setZero();
+  S_p.setIdentity();
+  double f_star = 0.0;
+  if (nrm) {
+    nu.head<3>() = *nrm;
+    S_p.noalias() -= nu * nu.transpose();
+    f_star = f_d + kf * (f_d - f_n) + dn * nrm->dot(tw.head<3>()) + integral;
+  }
+  posture = kq * (q0 - qv) - dq * vv;
+  if (pushed) posture += *pushed;
+  compensation.noalias() = ct * (S_p * F_c);
+  return nb::make_tuple(nu_obj, S_p_obj, w_p_obj, damping_obj, a_p_obj, f_star, posture_obj,
+                        comp_obj);
+}
+
+nb::object law_k(handle J_, handle h_, handle S_p_, handle w_p_, double f_star, handle nu_,
+                 handle compensation_, handle posture_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index m = J.rows(), n = J.cols();
+  const auto h = nv::vector(h_, n, "h");
+  const auto posture = nv::vector(posture_, n, "posture");
+  const auto S_p = nv::matrix(S_p_, m, m, "S_p");
+  Vec F = S_p * nv::vector(w_p_, m, "w_p") - f_star * nv::vector(nu_, m, "nu") -
+          nv::vector(compensation_, m, "compensation");
+  const Mat JJt = J * J.transpose();
+  F -= spd_solve(JJt, J * posture);
+  auto [out, tau] = nv::new_vector(n);
+  tau = h + J.transpose() * F + posture;
+  return out;
+}
+
+nb::object law_d(handle J_, handle M_, handle M_chol_, handle h_, handle dJv_, handle S_p_,
+                 handle a_p_, double f_star, handle nu_, handle compensation_, handle posture_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index m = J.rows(), n = J.cols();
+  const auto M = nv::matrix(M_, n, n, "M");
+  const auto chol = nv::optional_matrix(M_chol_, n, n, "M_chol");
+  const auto posture = nv::vector(posture_, n, "posture");
+  Mat X = J.transpose();  // → M⁻¹ Jᵀ
+  if (chol) {             // M = Uᵀ U, U upper triangular
+    const Mat U = chol->triangularView<Eigen::Upper>();
+    U.triangularView<Eigen::Upper>().transpose().solveInPlace(X);
+    U.triangularView<Eigen::Upper>().solveInPlace(X);
+  } else {
+    X = spd_solve(M, X);
+  }
+  const Mat lam_inv = J * X;
+  const Vec r = nv::matrix(S_p_, m, m, "S_p") * nv::vector(a_p_, m, "a_p") -
+                nv::vector(dJv_, m, "dJv") - J * posture;
+  Vec F = spd_solve(lam_inv, r);
+  F -= f_star * nv::vector(nu_, m, "nu");
+  F -= nv::vector(compensation_, m, "compensation");
+  auto [out, tau] = nv::new_vector(n);
+  tau = J.transpose() * F + nv::vector(h_, n, "h") + M * posture;
+  return out;
+}
+
+}  // namespace
+
+NB_MODULE(_laws, mod) {
+  nv::import_numpy();
+  mod.doc() = "The closed-form laws and their per-tick references (see hqp_hybrid.laws).";
+  mod.def("reference", &reference, nb::arg("position"), nb::arg("rotation"), nb::arg("twist"),
+          nb::arg("q"), nb::arg("v"), nb::arg("x_d"), nb::arg("v_d").none(),
+          nb::arg("a_d").none(), nb::arg("R_d").none(), nb::arg("w_d").none(),
+          nb::arg("normal").none(), nb::arg("wrench"), nb::arg("f_d"), nb::arg("f_n"),
+          nb::arg("integral"), nb::arg("kp"), nb::arg("kd"), nb::arg("q_posture"),
+          nb::arg("kq"), nb::arg("dq"), nb::arg("kf"), nb::arg("dn"), nb::arg("ct"),
+          nb::arg("max_error"), nb::arg("max_rotation_error"), nb::arg("push").none(),
+          "(nu, S_p, w_p, damping, a_p, f_star, posture, compensation) of one tick.");
+  mod.def("law_k", &law_k, nb::arg("J"), nb::arg("h"), nb::arg("S_p"), nb::arg("w_p"),
+          nb::arg("f_star"), nb::arg("nu"), nb::arg("compensation"), nb::arg("posture"),
+          "Law K's torque (N·m).");
+  mod.def("law_d", &law_d, nb::arg("J"), nb::arg("M"), nb::arg("M_chol").none(), nb::arg("h"),
+          nb::arg("dJv"), nb::arg("S_p"), nb::arg("a_p"), nb::arg("f_star"), nb::arg("nu"),
+          nb::arg("compensation"), nb::arg("posture"), "Law D's torque (N·m).");
+}
