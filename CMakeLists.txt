@@ -42,5 +42,5 @@ function(hqp_module name source destination)
 endfunction()
 
 hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
-hqp_module(_laws cpp/laws.cpp hqp_hybrid)
-target_include_directories(_laws SYSTEM PRIVATE "${NUMPY_INCLUDE_DIR}")
+hqp_module(_kernels cpp/kernels.cpp hqp_hybrid)
+target_include_directories(_kernels SYSTEM PRIVATE "${NUMPY_INCLUDE_DIR}")

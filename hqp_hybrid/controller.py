@@ -419,7 +419,7 @@ class HybridController:
             distance = float(self.surface.phi(state.position))
         except (ValueError, ArithmeticError):
             distance = 0.0
-        if not np.isfinite(distance):
+        if not math.isfinite(distance):
             distance = 0.0
         return self._sensing.update(raw, self.contact.in_contact, distance)
 

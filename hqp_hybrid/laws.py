@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hqp_hybrid import _laws
+from hqp_hybrid import _kernels
 from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.selection import tangent_basis
 from hqp_hybrid.state import RobotState
@@ -107,13 +107,13 @@ class ReferenceBuilder:
         ``normal`` is ν in contact mode and None in free mode; ``wrench`` is F_c (m entries);
         ``posture_push`` is added to the posture reference (the torque-margin push), if given;
         ``integral`` is the force loop's integral term k_i ∫(f_d − f_n) dt (N), added to f* in
-        contact. One compiled call (``cpp/laws.cpp``) computes them all.
+        contact. One compiled call (``cpp/kernels.cpp``) computes them all.
 
         Raises:
             ValueError: m = 6 without ``target_rotation``, or a shape that does not match.
         """
         gains = self.gains
-        nu, S_p, w_p, damping, a_p, f_star, posture, compensation = _laws.reference(
+        nu, S_p, w_p, damping, a_p, f_star, posture, compensation = _kernels.reference(
             state.position,
             state.rotation,
             state.twist,
@@ -175,10 +175,10 @@ def law_k(state: RobotState, ref: Reference) -> np.ndarray:
     """Law K: τ = h + Jᵀ F_cmd + N_K τ_post (N·m).
 
     Computed as h + Jᵀ (F_cmd − (J Jᵀ)⁻¹ J τ_post) + τ_post, the same expression expanded, in
-    one compiled call (``cpp/laws.cpp``; J Jᵀ by Cholesky, LU when that fails: a singular
+    one compiled call (``cpp/kernels.cpp``; J Jᵀ by Cholesky, LU when that fails: a singular
     J Jᵀ gives a non-finite τ).
     """
-    return _laws.law_k(
+    return _kernels.law_k(
         state.J, state.h, ref.S_p, ref.w_p, ref.f_star, ref.nu, ref.compensation, ref.posture
     )
 
@@ -188,10 +188,10 @@ def law_d(state: RobotState, ref: Reference) -> np.ndarray:
 
     Computed as h + Jᵀ (Λ (S_p a_p − J̇q̇ − J q̈₀) − f* ν − c_t S_p F_c) + M q̈₀, the same
     expression expanded (Jᵀ Λ J M⁻¹ M q̈₀ = Jᵀ Λ J q̈₀), with one solve by Λ⁻¹ = J M⁻¹ Jᵀ, in
-    one compiled call (``cpp/laws.cpp``; M⁻¹ through the state's Cholesky factor, Λ⁻¹ by
+    one compiled call (``cpp/kernels.cpp``; M⁻¹ through the state's Cholesky factor, Λ⁻¹ by
     Cholesky, LU when that fails: a singular system gives a non-finite τ).
     """
-    return _laws.law_d(
+    return _kernels.law_d(
         state.J,
         state.M,
         state.M_chol,

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.options import SensingOptions
 
 
@@ -62,7 +63,8 @@ class Conditioned:
 
 class LowPass:
     """A Butterworth low-pass run one sample at a time on ``channels`` channels (direct form II
-    transposed per second-order section, coefficients from ``scipy.signal.butter``).
+    transposed per second-order section, coefficients from ``scipy.signal.butter``; each sample
+    is one compiled call, ``hqp_hybrid._kernels.sos_step``).
 
     Args:
         cutoff_hz: Cut-off (Hz), below half the sample rate.
@@ -75,31 +77,22 @@ class LowPass:
         fs = 1.0 / dt
         if not cutoff_hz < fs / 2:
             raise ValueError(f"sensing.cutoff_hz must be below half the tick rate ({fs / 2} Hz)")
-        self.sos = signal.butter(order, cutoff_hz, fs=fs, output="sos")
+        self.sos = np.ascontiguousarray(signal.butter(order, cutoff_hz, fs=fs, output="sos"))
         b, a = signal.butter(order, cutoff_hz, fs=fs)
         _, gd = signal.group_delay((b, a), w=[1e-9 * fs], fs=fs)
         self.delay = float(gd[0]) * dt  # samples → s
-        self._coef = [tuple(float(c) for c in row) for row in self.sos]  # plain floats: fast
-        zero = 0.0 if channels == 0 else np.zeros(channels)
-        self.z = [[zero, zero] for _ in self._coef]
+        self._scalar = channels == 0
+        #: The sections' delay lines z₀, z₁: shape (sections, 2, channels).
+        self.z = np.zeros((self.sos.shape[0], 2, max(channels, 1)))
 
     def reset(self, x: np.ndarray | float) -> None:
         """Steady state at x (the output equals x from now on if x stays)."""
-        for z, (b0, b1, b2, _a0, a1, a2) in zip(self.z, self._coef, strict=True):
-            gain = (b0 + b1 + b2) / (1.0 + a1 + a2)
-            y = gain * x
-            z[1] = b2 * x - a2 * y
-            z[0] = b1 * x - a1 * y + z[1]
-            x = y
+        _kernels.sos_reset(self.sos, self.z, float(x) if self._scalar else x)
 
     def __call__(self, x: np.ndarray | float) -> np.ndarray | float:
-        """The filtered sample (x is not modified)."""
-        for z, (b0, b1, b2, _a0, a1, a2) in zip(self.z, self._coef, strict=True):
-            y = b0 * x + z[0]
-            z[0] = b1 * x - a1 * y + z[1]
-            z[1] = b2 * x - a2 * y
-            x = y
-        return x
+        """The filtered sample (x is not modified): an array of the channels, or a float for
+        plain float samples."""
+        return _kernels.sos_step(self.sos, self.z, float(x) if self._scalar else x)
 
 
 class WrenchConditioner:
@@ -126,7 +119,7 @@ class WrenchConditioner:
     def noise_std(self) -> float:
         """Standard deviation of the filtered force reading (N, per axis), learned with the bias
         while contact is impossible; 0 before any such tick."""
-        return float(np.sqrt(self._variance))
+        return math.sqrt(self._variance)
 
     def contact_threshold(self, threshold: float) -> float:
         """The contact threshold to use (N): ``threshold``, raised to ``noise_margin`` times

@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.robot import Robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -17,8 +18,8 @@ class RobotState:
     Attributes:
         q, v: Joint positions (rad) and velocities (rad/s).
         M: Joint-space inertia M(q) (``crba``).
-        M_chol: Upper triangular Cholesky factor U of M = Uᵀ U (LAPACK ``dpotrf``, zeros
-            below the diagonal), or None when M is not positive definite.
+        M_chol: Upper triangular Cholesky factor U of M = Uᵀ U (zeros below the diagonal,
+            read-only), or None when M is not positive definite.
         M_inv: M⁻¹, computed from ``M_chol`` the first time it is read (one triangular solve
             pair; ``numpy.linalg.inv`` when M has no Cholesky factor).
         h: Bias torque h(q, q̇) = rnea(q, q̇, 0) (gravity, Coriolis, centrifugal), N·m.
@@ -112,7 +113,8 @@ class StateComputer:
 
     def compute(self, q: np.ndarray, v: np.ndarray) -> RobotState:
         """Forward kinematics (with q̈ = 0), Jacobians, CRBA with its Cholesky factor, and the
-        bias torque: six pinocchio calls and one LAPACK factorisation."""
+        bias torque: seven pinocchio calls and one compiled call (``cpp/kernels.cpp``: the
+        Cholesky factorisation, by Eigen, and the twist)."""
         model, data, fid, m = self.model, self.data, self.frame_id, self.m
         pin.forwardKinematics(model, data, q, v, self._zero)
         placement = pin.updateFramePlacement(model, data, fid)
@@ -123,21 +125,22 @@ class StateComputer:
         dJv = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector  # a copy
         if m < dJv.shape[0]:
             dJv = dJv[:m]
-        M = pin.crba(model, data, q).copy()
-        chol, info = lapack.dpotrf(M)
-        chol.setflags(write=False)  # shared: QP-D's posture level is this very matrix
+        # M copied out of pinocchio's buffer, its Cholesky factor and J q̇ in one compiled call
+        M, chol, twist = _kernels.state_products(pin.crba(model, data, q), J, v)
+        if chol is not None:
+            chol.setflags(write=False)  # shared: QP-D's posture level is this very matrix
         h = pin.nonLinearEffects(model, data, q, v).copy()
         return RobotState(
             q,
             v,
             M,
-            chol if info == 0 else None,
+            chol,
             h,
             J,
             dJv,
             placement.translation.copy(),
             placement.rotation.copy(),
-            J @ v,
+            twist,
         )
 
     def gravity(self, q: np.ndarray) -> np.ndarray:

@@ -233,7 +233,7 @@ def test_rotation_error_near_a_half_turn(robots):
 
 def test_compiled_laws_name_a_bad_argument(robots):
     """A wrong shape or dtype reaching the compiled laws raises, naming the argument."""
-    from hqp_hybrid import _laws
+    from hqp_hybrid import _kernels
 
     robot = robots["panda"]
     rng = np.random.default_rng(13)
@@ -242,15 +242,15 @@ def test_compiled_laws_name_a_bad_argument(robots):
         J=st.J, M=st.M, M_chol=st.M_chol, h=st.h, dJv=st.dJv, S_p=ref.S_p, a_p=ref.a_p,
         f_star=ref.f_star, nu=ref.nu, compensation=ref.compensation, posture=ref.posture,
     )  # fmt: skip
-    assert np.allclose(_laws.law_d(**args), law_d(st, ref))
+    assert np.allclose(_kernels.law_d(**args), law_d(st, ref))
     with pytest.raises(ValueError, match="posture"):
-        _laws.law_d(**{**args, "posture": ref.posture[:3]})
+        _kernels.law_d(**{**args, "posture": ref.posture[:3]})
     with pytest.raises(ValueError, match="S_p"):
-        _laws.law_d(**{**args, "S_p": np.eye(3)})
+        _kernels.law_d(**{**args, "S_p": np.eye(3)})
     with pytest.raises(TypeError, match="dJv"):
-        _laws.law_d(**{**args, "dJv": ref.nu.astype(np.float32)})
+        _kernels.law_d(**{**args, "dJv": ref.nu.astype(np.float32)})
     with pytest.raises(TypeError, match="M"):
-        _laws.law_d(**{**args, "M": [[1.0]]})
+        _kernels.law_d(**{**args, "M": [[1.0]]})
     with pytest.raises(ValueError, match="R_d"):
         from hqp_hybrid.laws import ReferenceBuilder
 

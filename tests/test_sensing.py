@@ -58,6 +58,23 @@ def test_the_stated_delay_is_the_lag_of_a_ramp():
     assert lag == pytest.approx(lp.delay, rel=1e-3)
 
 
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_plain_float_samples_are_scipys_filter_too(order):
+    """channels=0 (the force integral's f_d): floats in, floats out, the same recurrence; from
+    a reset at x₀, scipy's filter started at its own steady state (lfilter_zi)."""
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=300)
+    lp = LowPass(40.0, order, 1e-3, channels=0)
+    lp.reset(x[0])
+    ours = [lp(v) for v in x]
+    assert all(type(y) is float for y in ours)
+    sos = signal.butter(order, 40.0, fs=1000.0, output="sos")
+    theirs, _ = signal.sosfilt(sos, x, zi=signal.sosfilt_zi(sos) * x[0])
+    assert np.abs(np.array(ours) - theirs).max() < 1e-12
+    lp.reset(3)  # an int is a sample too
+    assert lp(3) == pytest.approx(3.0, abs=1e-12)
+
+
 def test_reset_puts_the_filter_in_steady_state():
     lp = LowPass(30.0, 2, 1e-3)
     x = np.arange(6.0)

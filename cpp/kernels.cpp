@@ -1,8 +1,9 @@
-// The closed-form laws and their per-tick references, compiled: hqp_hybrid._laws.
+// The arithmetic of one control tick, compiled: hqp_hybrid._kernels.
 //
-// One call per tick for the references (errors, a_p, f*, the posture reference) and one for
-// each law, instead of some thirty numpy operations on vectors of 3 to 7 entries, whose call
-// overhead is most of their cost. The math is the one documented in hqp_hybrid/laws.py:
+// One call each for the state's products (M's Cholesky factor, the tool twist), the references
+// (errors, a_p, f*, the posture reference), each law and the wrench low-pass, instead of some
+// forty numpy operations on vectors of 3 to 7 entries, whose call overhead is most of their
+// cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
 //
 //   e = (x_d − x, log(R_d Rᵀ)),  ė = (v_d, ω_d) − J q̇,  w_p = K_p e + K_d ė,  a_p = w_p + (a_d, 0)
 //   ν padded to m, S_p = I − ν νᵀ, f* = f_d + k_f (f_d − f_n) + d_n ν·ẋ + I_f   (free: ν = 0,
@@ -13,6 +14,8 @@
 //
 // M⁻¹ comes from the tick's Cholesky factor when it has one; the symmetric positive definite
 // solves fall back to LU (a singular system gives a non-finite τ, which the caller reports).
+// The low-pass is a cascade of second-order sections in direct form II transposed, one sample
+// at a time, its coefficients designed by scipy.signal (hqp_hybrid/sensing.py).
 #include "numpy_views.hpp"
 
 #include <Eigen/Dense>
@@ -160,11 +163,110 @@ nb::object law_d(handle J_, handle M_, handle M_chol_, handle h_, handle dJv_, h
   return out;
 }
 
+// (M, U, J q̇): a copy of the joint-space inertia M (pinocchio's buffer is reused by the next
+// call), its upper Cholesky factor U (M = Uᵀ U, zeros below the diagonal; None when M is not
+// positive definite) and the tool twist J q̇.
+nb::tuple state_products(handle M_, handle J_, handle v_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index n = J.cols();
+  const auto M_in = nv::matrix(M_, n, n, "M");
+  auto [M_obj, M] = nv::new_matrix(n, n);
+  M = M_in;
+  auto [twist_obj, twist] = nv::new_vector(J.rows());
+  twist.noalias() = J * nv::vector(v_, n, "v");
+  Eigen::LLT<Mat> llt(M);
+  nb::object U_obj = nb::none();
+  if (llt.info() == Eigen::Success) {
+    auto [obj, U] = nv::new_matrix(n, n);
+    U = llt.matrixU();
+    U_obj = obj;
+  }
+  return nb::make_tuple(M_obj, U_obj, twist_obj);
+}
+
+// The delay lines of a section cascade: coef (k × 6: b0 b1 b2 a0 a1 a2 per section, a0 = 1),
+// state (k × 2 × c, C-contiguous, writable).
+struct Sections {
+  nv::MatrixView coef;
+  double* z;
+  Index k, c;
+};
+
+Sections sections(handle coef_, handle state_) {
+  auto coef = nv::matrix(coef_, -1, 6, "coef");
+  PyArrayObject* st = nv::float_array(state_, 3, "state");
+  const Index k = coef.rows(), c = static_cast<Index>(PyArray_DIMS(st)[2]);
+  if (static_cast<Index>(PyArray_DIMS(st)[0]) != k || PyArray_DIMS(st)[1] != 2 ||
+      !PyArray_IS_C_CONTIGUOUS(st) || !PyArray_ISWRITEABLE(st))
+    throw nb::value_error("state must be a writable C-contiguous sections x 2 x channels array");
+  return {coef, static_cast<double*>(PyArray_DATA(st)), k, c};
+}
+
+// The sample x as c values: a float (c = 1) or a 1-D array of c entries.
+template <class F>
+nb::object on_sample(const Sections& s, handle x_, F&& run) {
+  if (PyFloat_Check(x_.ptr())) {
+    if (s.c != 1) throw nb::value_error("a float sample needs a one-channel state");
+    double y = PyFloat_AS_DOUBLE(x_.ptr());
+    run(&y);
+    return nb::float_(y);
+  }
+  auto [out, y] = nv::new_vector(s.c);
+  y = nv::vector(x_, s.c, "x");
+  run(y.data());
+  return out;
+}
+
+// One sample y of the cascade (direct form II transposed), the delay lines updated in place.
+nb::object sos_step(handle coef_, handle state_, handle x_) {
+  const Sections s = sections(coef_, state_);
+  return on_sample(s, x_, [&](double* y) {
+    for (Index j = 0; j < s.k; ++j) {
+      const double b0 = s.coef(j, 0), b1 = s.coef(j, 1), b2 = s.coef(j, 2);
+      const double a1 = s.coef(j, 4), a2 = s.coef(j, 5);
+      double* z0 = s.z + (2 * j) * s.c;
+      double* z1 = z0 + s.c;
+      for (Index i = 0; i < s.c; ++i) {
+        const double x = y[i], out = b0 * x + z0[i];
+        z0[i] = b1 * x - a1 * out + z1[i];
+        z1[i] = b2 * x - a2 * out;
+        y[i] = out;
+      }
+    }
+  });
+}
+
+// The delay lines of the steady state at x (the output equals x while x stays); returns x.
+nb::object sos_reset(handle coef_, handle state_, handle x_) {
+  const Sections s = sections(coef_, state_);
+  return on_sample(s, x_, [&](double* x) {
+    for (Index j = 0; j < s.k; ++j) {
+      const double b0 = s.coef(j, 0), b1 = s.coef(j, 1), b2 = s.coef(j, 2);
+      const double a1 = s.coef(j, 4), a2 = s.coef(j, 5);
+      const double gain = (b0 + b1 + b2) / (1.0 + a1 + a2);  // the section's gain at 0 Hz
+      double* z0 = s.z + (2 * j) * s.c;
+      double* z1 = z0 + s.c;
+      for (Index i = 0; i < s.c; ++i) {
+        const double y = gain * x[i];
+        z1[i] = b2 * x[i] - a2 * y;
+        z0[i] = b1 * x[i] - a1 * y + z1[i];
+        x[i] = y;
+      }
+    }
+  });
+}
+
 }  // namespace
 
-NB_MODULE(_laws, mod) {
+NB_MODULE(_kernels, mod) {
   nv::import_numpy();
-  mod.doc() = "The closed-form laws and their per-tick references (see hqp_hybrid.laws).";
+  mod.doc() = "The arithmetic of one control tick (see hqp_hybrid.state, .laws, .sensing).";
+  mod.def("state_products", &state_products, nb::arg("M"), nb::arg("J"), nb::arg("v"),
+          "(M copied, its upper Cholesky factor or None, J v) of one state.");
+  mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
+          "One sample through a cascade of second-order sections (state updated in place).");
+  mod.def("sos_reset", &sos_reset, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
+          "The cascade's delay lines at the steady state of sample x.");
   mod.def("reference", &reference, nb::arg("position"), nb::arg("rotation"), nb::arg("twist"),
           nb::arg("q"), nb::arg("v"), nb::arg("x_d"), nb::arg("v_d").none(),
           nb::arg("a_d").none(), nb::arg("R_d").none(), nb::arg("w_d").none(),
