@@ -20,7 +20,9 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <optional>
 
 namespace nb = nanobind;
@@ -256,6 +258,36 @@ nb::object sos_reset(handle coef_, handle state_, handle x_) {
   });
 }
 
+// Joint position and velocity limits as q̈ bounds (see hqp_hybrid.limits.JointLimits), in
+// numpy's order of operations: v_lo = (−v_max − q̇)/dt, p_lo = 2 (q_min − q − q̇ H)/H², the
+// tighter used unless the joint is beyond its position limit. Returns (lo, hi, lo_mask,
+// hi_mask), bit i of a mask set where joint i uses its position row.
+nb::tuple joint_bounds(handle q_, handle v_, handle v_max_, handle q_min_, handle q_max_,
+                       double dt, double H, double H2) {
+  const auto q = nv::vector(q_, -1, "q");
+  const Index n = q.size();
+  if (n > 63) throw nb::value_error("joint_bounds: at most 63 joints");
+  const auto v = nv::vector(v_, n, "v");
+  const auto v_max = nv::vector(v_max_, n, "v_max");
+  const auto q_min = nv::vector(q_min_, n, "q_min");
+  const auto q_max = nv::vector(q_max_, n, "q_max");
+  auto [lo_obj, lo] = nv::new_vector(n);
+  auto [hi_obj, hi] = nv::new_vector(n);
+  std::uint64_t lo_mask = 0, hi_mask = 0;
+  for (Index i = 0; i < n; ++i) {
+    const double v_lo = (-v_max[i] - v[i]) / dt, v_hi = (v_max[i] - v[i]) / dt;
+    const double p_lo = 2.0 * (q_min[i] - q[i] - v[i] * H) / H2;
+    const double p_hi = 2.0 * (q_max[i] - q[i] - v[i] * H) / H2;
+    const bool beyond = std::max(v_lo, p_lo) > std::min(v_hi, p_hi);
+    const bool use_lo = p_lo >= v_lo && !beyond, use_hi = p_hi <= v_hi && !beyond;
+    lo[i] = use_lo ? p_lo : v_lo;
+    hi[i] = use_hi ? p_hi : v_hi;
+    lo_mask |= static_cast<std::uint64_t>(use_lo) << i;
+    hi_mask |= static_cast<std::uint64_t>(use_hi) << i;
+  }
+  return nb::make_tuple(lo_obj, hi_obj, lo_mask, hi_mask);
+}
+
 }  // namespace
 
 NB_MODULE(_kernels, mod) {
@@ -265,6 +297,9 @@ NB_MODULE(_kernels, mod) {
           "(M copied, its upper Cholesky factor or None, J v) of one state.");
   mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
           "One sample through a cascade of second-order sections (state updated in place).");
+  mod.def("joint_bounds", &joint_bounds, nb::arg("q"), nb::arg("v"), nb::arg("v_max"),
+          nb::arg("q_min"), nb::arg("q_max"), nb::arg("dt"), nb::arg("H"), nb::arg("H2"),
+          "(lo, hi, lo_mask, hi_mask): the joint limits' q̈ bounds and which use position.");
   mod.def("sos_reset", &sos_reset, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
           "The cascade's delay lines at the steady state of sample x.");
   mod.def("reference", &reference, nb::arg("position"), nb::arg("rotation"), nb::arg("twist"),

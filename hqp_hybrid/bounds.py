@@ -64,16 +64,23 @@ class Bounds:
 
 def _intersect(parts: list[Sides]) -> Sides:
     """The tightest side of each entry over ``parts``, keeping the name of the limit that set
-    it (the first part on a tie)."""
-    lo, hi = parts[0].lo, parts[0].hi
-    lo_names, hi_names = list(parts[0].lo_names), list(parts[0].hi_names)
+    it (the first part on a tie).
+
+    In plain floats: a few parts of a few entries each, where numpy's per-call cost would be
+    most of the work (a NaN side never replaces a number, as with ``>``/``<`` in numpy)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    lo, hi = first.lo.tolist(), first.hi.tolist()
+    lo_names, hi_names = list(first.lo_names), list(first.hi_names)
     for part in parts[1:]:
-        for i in np.flatnonzero(part.lo > lo):
-            lo_names[i] = part.lo_names[i]
-        for i in np.flatnonzero(part.hi < hi):
-            hi_names[i] = part.hi_names[i]
-        lo, hi = np.maximum(lo, part.lo), np.minimum(hi, part.hi)
-    return Sides(lo, hi, tuple(lo_names), tuple(hi_names))
+        for i, (value, name) in enumerate(zip(part.lo.tolist(), part.lo_names, strict=True)):
+            if value > lo[i]:
+                lo[i], lo_names[i] = value, name
+        for i, (value, name) in enumerate(zip(part.hi.tolist(), part.hi_names, strict=True)):
+            if value < hi[i]:
+                hi[i], hi_names[i] = value, name
+    return Sides(np.array(lo), np.array(hi), tuple(lo_names), tuple(hi_names))
 
 
 class BoundsBuilder:

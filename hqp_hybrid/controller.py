@@ -226,6 +226,8 @@ class HybridController:
         self._flags: tuple[str, ...] = ()
         self._f_d = 0.0
         self._last_state: RobotState | None = None  # for the safe command when q is unusable
+        self._height_of: RobotState | None = None  # the state whose φ(x) _height_value is
+        self._height_value = 0.0
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -416,7 +418,7 @@ class HybridController:
                 return Conditioned(raw)
             return Conditioned(None, (), "nonfinite_wrench")
         try:
-            distance = float(self.surface.phi(state.position))
+            distance = self._height(state)
         except (ValueError, ArithmeticError):
             distance = 0.0
         if not math.isfinite(distance):
@@ -464,7 +466,7 @@ class HybridController:
             # re-touched at 244 N from 2.4 mm), nor deeper than the contact-loss band (there the
             # surface is missing)
             band = self._loss.options if self._loss is not None else _DEFAULT_CONTACT_LOSS
-            height = float(self.surface.phi(state.position))
+            height = self._height(state)
             releasing = -band.depth <= height <= self.contact.rest_height
         loss = copy.copy(self._loss) if releasing else None  # its state before this tick
         tick, target = self._tick(state, target, wrench, F_c, normal, f_n, modes, push, bounds)
@@ -521,7 +523,7 @@ class HybridController:
         self._flags = ()
         if self._loss is not None:
             heights = (
-                float(self.surface.phi(state.position)),
+                self._height(state),
                 float(self.surface.phi(target.position)),
             )
             adjusted = self._loss.adjust(
@@ -542,6 +544,13 @@ class HybridController:
         )
         tick = Tick(state, ref, bounds, self._law, self.formulation, self._margin.value)
         return tick, target
+
+    def _height(self, state: RobotState) -> float:
+        """φ(x) of this tick's tool centre (m), computed once per state."""
+        if self._height_of is not state:
+            self._height_value = float(self.surface.phi(state.position))
+            self._height_of = state
+        return self._height_value
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
         """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""

@@ -16,13 +16,12 @@ The torque limits and the force bound come from the controller's ``torque_limits
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from functools import cache
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
-from hqp_hybrid import _validate
+from hqp_hybrid import _kernels, _validate
 from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.robot import Robot
 from hqp_hybrid.state import RobotState
@@ -34,9 +33,11 @@ def side_names(prefix: str, n: int) -> tuple[str, ...]:
     return tuple(f"{prefix}[{i}]" for i in range(n))
 
 
-@dataclass(frozen=True, slots=True)
-class Sides:
-    """One limit's bounds of one tick: ``lo ≤ value ≤ hi`` (±inf where free), with names."""
+class Sides(NamedTuple):
+    """One limit's bounds of one tick: ``lo ≤ value ≤ hi`` (±inf where free), with names.
+
+    A named tuple: made on every tick by the limits that change, where a frozen dataclass's
+    construction cost several times as much."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -119,6 +120,7 @@ class TorqueRateLimit(Limit):
         if arr.ndim != 1 or not np.isfinite(arr).all() or (arr <= 0).any():
             raise InvalidArgument(f"rate must be positive and finite (N·m/s), got {rate!r}")
         self.rate = arr
+        self._step: tuple[tuple[float, int], np.ndarray, tuple[str, ...]] | None = None
 
     def check(self, robot: Robot) -> None:
         if self.rate.shape not in ((1,), (robot.nv,)):
@@ -129,8 +131,10 @@ class TorqueRateLimit(Limit):
     def sides(self, robot, state, tau_prev, dt) -> Sides | None:
         if tau_prev is None:
             return None
-        step = self.rate * dt
-        names = side_names("tau_rate", robot.nv)
+        key = (dt, robot.nv)
+        if self._step is None or self._step[0] != key:  # rate · dt and the names, made once
+            self._step = (key, self.rate * dt, side_names("tau_rate", robot.nv))
+        _, step, names = self._step
         return Sides(tau_prev - step, tau_prev + step, names, names)
 
     def __repr__(self) -> str:
@@ -157,28 +161,31 @@ class JointLimits(Limit):
         self.horizon = _validate.positive(horizon, "horizon", "s")
         # the names of each side, by which joints use their position row (a few patterns per
         # run: made once each, not on every tick)
-        self._names: dict[tuple[bytes, bytes], tuple[tuple[str, ...], tuple[str, ...]]] = {}
+        self._names: dict[tuple[int, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
 
     def sides(self, robot, state, tau_prev, dt) -> Sides:
-        q, v, H = state.q, state.v, self.horizon
-        v_max = robot.velocity_limit
-        v_lo, v_hi = (-v_max - v) / dt, (v_max - v) / dt
-        p_lo = 2.0 * (robot.position_lower - q - v * H) / H**2
-        p_hi = 2.0 * (robot.position_upper - q - v * H) / H**2
-        beyond = np.maximum(v_lo, p_lo) > np.minimum(v_hi, p_hi)
-        use_p_lo = (p_lo >= v_lo) & ~beyond
-        use_p_hi = (p_hi <= v_hi) & ~beyond
-        key = (use_p_lo.tobytes(), use_p_hi.tobytes())
-        names = self._names.get(key)
+        # one compiled call (cpp/kernels.cpp) with numpy's order of operations
+        H = self.horizon
+        lo, hi, lo_mask, hi_mask = _kernels.joint_bounds(
+            state.q,
+            state.v,
+            robot.velocity_limit,
+            robot.position_lower,
+            robot.position_upper,
+            dt,
+            H,
+            H**2,
+        )
+        names = self._names.get((lo_mask, hi_mask))
         if names is None:
             n = robot.nv
             q_lo, q_hi = side_names("q_min", n), side_names("q_max", n)
             s_lo, s_hi = side_names("v_min", n), side_names("v_max", n)
-            names = self._names[key] = (
-                tuple(q_lo[i] if use_p_lo[i] else s_lo[i] for i in range(n)),
-                tuple(q_hi[i] if use_p_hi[i] else s_hi[i] for i in range(n)),
+            names = self._names[lo_mask, hi_mask] = (
+                tuple(q_lo[i] if lo_mask >> i & 1 else s_lo[i] for i in range(n)),
+                tuple(q_hi[i] if hi_mask >> i & 1 else s_hi[i] for i in range(n)),
             )
-        return Sides(np.where(use_p_lo, p_lo, v_lo), np.where(use_p_hi, p_hi, v_hi), *names)
+        return Sides(lo, hi, *names)
 
     def __repr__(self) -> str:
         return f"JointLimits(horizon={self.horizon!r})"

@@ -175,8 +175,7 @@ class WrenchConditioner:
             return self._hold(fault, "wrench_stale" if stale else None)
         if self._estimate is None:  # first tick of a stream: no history to test against
             return self._restart(wrench)
-        d = wrench[:3] - self._smoothed[:3]
-        jump = math.sqrt(float(d @ d))
+        jump = math.dist(raw[:3], self._smoothed[:3].tolist())
         # in free mode where the surface model allows contact, a jump is the touchdown's impact:
         # believed at once (held as an outlier, the controller would go on pushing for
         # outlier_ticks ticks into a surface it does not see)

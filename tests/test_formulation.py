@@ -121,3 +121,42 @@ def test_qdd_fits_agrees_with_the_built_problem(panda, law):
             assert gap <= 1e-9 * (1.0 + np.abs(value).max()), (trial, gap)
         outcomes[want] += 1
     assert outcomes[True] >= 20 and outcomes[False] >= 20, outcomes
+
+
+def test_joint_limits_sides_match_their_definition(robots):
+    """JointLimits' q̈ sides against the definition written out in numpy: velocity rows
+    (±v_max − q̇)/dt, position rows 2 (q_lim − q − q̇ H)/H², the tighter named, velocity only on
+    a joint beyond a position limit; an infinite position limit (a continuous joint) too."""
+    from types import SimpleNamespace
+
+    panda = robots["panda"]
+    rng = np.random.default_rng(21)
+    n, dt, H = panda.nv, 1e-3, 0.02
+    lower, upper = panda.position_lower.copy(), panda.position_upper.copy()
+    lower[6], upper[6] = -np.inf, np.inf
+    robot = SimpleNamespace(
+        nv=n, velocity_limit=panda.velocity_limit, position_lower=lower, position_upper=upper
+    )
+    limit = JointLimits(horizon=H)
+    seen_beyond = seen_position = 0
+    for _ in range(300):
+        q = rng.uniform(lower[:6].min() - 0.2, upper[:6].max() + 0.2, n)
+        q = np.where(rng.random(n) < 0.7, np.clip(q, lower + 1e-3, upper - 1e-3), q)
+        q[6] = rng.normal()
+        v = rng.normal(scale=1.5, size=n)
+        sides = limit.sides(robot, SimpleNamespace(q=q, v=v), None, dt)
+        v_lo, v_hi = (-robot.velocity_limit - v) / dt, (robot.velocity_limit - v) / dt
+        p_lo, p_hi = 2 * (lower - q - v * H) / H**2, 2 * (upper - q - v * H) / H**2
+        beyond = np.maximum(v_lo, p_lo) > np.minimum(v_hi, p_hi)
+        use_lo, use_hi = (p_lo >= v_lo) & ~beyond, (p_hi <= v_hi) & ~beyond
+        assert np.array_equal(sides.lo, np.where(use_lo, p_lo, v_lo))
+        assert np.array_equal(sides.hi, np.where(use_hi, p_hi, v_hi))
+        assert sides.lo_names == tuple(
+            f"q_min[{i}]" if use_lo[i] else f"v_min[{i}]" for i in range(n)
+        )
+        assert sides.hi_names == tuple(
+            f"q_max[{i}]" if use_hi[i] else f"v_max[{i}]" for i in range(n)
+        )
+        seen_beyond += int(beyond.any())
+        seen_position += int(use_lo.any() or use_hi.any())
+    assert seen_beyond > 10 and seen_position > 10  # both cases were exercised
