@@ -95,11 +95,16 @@ def certified_at(
     at_tol: float,
     tol: float,
     rounds: int = 1,
+    levels: tuple[list[FloatArray], list[FloatArray]] | None = None,
 ) -> tuple[FloatArray, WorkingSet] | None:
     """:func:`certified_solution` from the working set a point x0 suggests (such as DAQP's
     tolerance-accurate one): the rows within ``at_tol`` · (1 + |G0_i x0|) of a limit or beyond
-    it, a row at both limits held at its lower one."""
-    levels = _levels(checked)
+    it, a row at both limits held at its lower one.
+
+    ``levels``: the rows and targets of ``checked``'s levels that have rows, if the caller has
+    them as lists already (the same arrays); None: taken from ``checked``."""
+    if levels is None:
+        levels = _levels(checked)
     if levels is None:
         return None
     found = _certificate.certify_at(

@@ -55,6 +55,9 @@ _RATE_GAIN, _PROBE = 0.1, 8
 #: is taken as none (DAQP's point is within about 1e-7 of the optimum).
 _NO_BAND = 1e-6
 
+#: At most this many patterns of sides at a limit are remembered (their names, working set).
+_AT_CACHE = 1024
+
 #: The priority modes: a strict cascade, or one weighted QP.
 PRIORITIES: tuple[str, ...] = ("strict", "weighted")
 
@@ -138,6 +141,18 @@ class HierarchicalSolver:
         self._band_set: WorkingSet | None = None
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
+        # the certificate's levels (those with rows) as lists of the stack's views, made once:
+        # all of them, and without each level k (a band that opened)
+        stack = self._stack
+        self._live_levels = _live(stack.A, stack.b)
+        self._live_without = tuple(
+            _live(stack.A[:k] + stack.A[k + 1 :], stack.b[:k] + stack.b[k + 1 :])
+            for k in range(len(self.level_rows))
+        )
+        # the sides at a limit (their masks' bytes) -> their names and working set, for the
+        # names in _at_names (the patterns repeat from tick to tick)
+        self._at_names: tuple[RowName, ...] | None = None
+        self._at_cache: dict[bytes, tuple[tuple[str, ...], WorkingSet | None]] = {}
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
@@ -314,13 +329,22 @@ class HierarchicalSolver:
             return None, iterations
         # the band's edge from DAQP's point (within its tolerance of the exact one); a band
         # narrower than that tolerance is none
+        k_band: int | None = None  # the level emptied (its band opened)
         if band is not None and band.open(x, hard, _NO_BAND):
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
                 return None, iterations
-            checked = _without_level(checked, band.k)
-        found = certified_at(checked, hard, x, AT_LIMIT, tol)
+            k_band = band.k
+        if checked.A is self._stack.A:  # (the validated data: the levels' lists made once)
+            levels = self._live_levels if k_band is None else self._live_without[k_band]
+            if levels is None:
+                return None, iterations
+            found = certified_at(checked, hard, x, AT_LIMIT, tol, levels=levels)
+        else:
+            if k_band is not None:
+                checked = _without_level(checked, k_band)
+            found = certified_at(checked, hard, x, AT_LIMIT, tol)
         return (None if found is None else found[0]), iterations
 
     def _finish(
@@ -340,15 +364,37 @@ class HierarchicalSolver:
             active: tuple[str, ...] = ()
             self._working_set = self._band_set = None
         else:
-            at_lo, at_hi = at_limits(x, hard, self.settings.active_tol)
-            active = row_names(at_lo, at_hi, self._names(problem))
-            self._working_set = working_set(at_lo, at_hi) if active else None
+            names = self._names(problem)
+            active, ws = self._at_limits(x, hard, names)
+            self._working_set = ws if active else None
             self._band_set = self._working_set
             if x_band is not None:
-                band_lo, band_hi = at_limits(x_band, hard, self.settings.active_tol)
-                self._band_set = working_set(band_lo, band_hi)
+                self._band_set = self._at_limits(x_band, hard, names)[1]
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations)
+
+    def _at_limits(
+        self, x: FloatArray, hard: HardRows, names: tuple[RowName, ...]
+    ) -> tuple[tuple[str, ...], WorkingSet | None]:
+        """The names of the sides at a limit at x (:func:`~hqp_hybrid.qp.guards.at_limits`,
+        :func:`~hqp_hybrid.qp.guards.row_names`) and their working set (None: no row), made
+        once per pattern of sides and names."""
+        at_lo, at_hi = at_limits(x, hard, self.settings.active_tol)
+        if names is not self._at_names:
+            self._at_names = names
+            self._at_cache = {}
+        key = at_lo.tobytes() + at_hi.tobytes()
+        found = self._at_cache.get(key)
+        if found is None:
+            ws = working_set(at_lo, at_hi)
+            if ws is not None:
+                ws.rows.setflags(write=False)
+                ws.upper.setflags(write=False)
+            found = (row_names(at_lo, at_hi, names), ws)
+            if len(self._at_cache) >= _AT_CACHE:
+                self._at_cache.clear()
+            self._at_cache[key] = found
+        return found
 
     def _accept(
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
@@ -390,16 +436,9 @@ class HierarchicalSolver:
             residuals = self._nan_residuals
         else:
             residuals = self._residuals(x, values)
-        return QPResult(
-            x=x,
-            ok=x is not None,
-            status=status,
-            level_residuals=residuals,
-            levels_solved=solved,
-            active=active,
-            iterations=iterations,
-            backend=self.backend,
-        )
+        # (x, ok, status, level_residuals, levels_solved, active, iterations, backend)
+        ok = x is not None
+        return QPResult(x, ok, status, residuals, solved, active, iterations, self.backend)
 
     def _residuals(self, x: FloatArray, values: FloatArray | None) -> tuple[float, ...]:
         """‖A_k x − b_k‖ of each level (0 for a level without rows), from one product with
@@ -423,6 +462,15 @@ def _without_level(checked: Checked, k: int) -> Checked:
         b=checked.b[:k] + checked.b[k + 1 :],
         weights=checked.weights[:k] + checked.weights[k + 1 :],
     )
+
+
+def _live(
+    A: Sequence[FloatArray], b: Sequence[FloatArray]
+) -> tuple[list[FloatArray], list[FloatArray]] | None:
+    """The rows and targets of the levels with rows (None: no level), as the certificate takes
+    them (:func:`~hqp_hybrid.qp.active_set.certified_at`)."""
+    live = [k for k, Ak in enumerate(A) if Ak.shape[0]]
+    return ([A[k] for k in live], [b[k] for k in live]) if live else None
 
 
 def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
