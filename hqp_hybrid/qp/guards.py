@@ -236,6 +236,8 @@ class Stack:
         starts: First row of each level in ``rows``.
         live: The levels with rows.
         shapes: The shapes of each level's A and b.
+        slots: Per level: those two shapes, then its views A_k and b_k.
+        hard_shapes: The shapes of e, E and C, then of l (and u) and lb (and ub).
         augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` (a view of
             ``data``) with S = ``rows`` and D = I on the rows of the last level with rows, 0
             on the others (the strict equality-first step,
@@ -255,6 +257,7 @@ class Stack:
         "data",
         "e",
         "hard",
+        "hard_shapes",
         "level_rows",
         "limits",
         "live",
@@ -267,6 +270,7 @@ class Stack:
         "row_norms",
         "rows",
         "shapes",
+        "slots",
         "starts",
     )
 
@@ -298,6 +302,11 @@ class Stack:
         self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
         self.shapes = tuple(((r, n_var), (r,)) for r in self.level_rows)
+        self.slots = tuple(
+            (a_shape, b_shape, A_k, b_k)
+            for (a_shape, b_shape), A_k, b_k in zip(self.shapes, self.A, self.b, strict=True)
+        )
+        self.hard_shapes = (((n_eq,), (n_eq, n_var), (n_ineq, n_var)), ((n_ineq,), (n_var,)))
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         # the strict equality-first step's augmented system (its constant blocks made here)
         self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
@@ -476,15 +485,13 @@ def _exact_limits(
 def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     """``_validate_fast`` copying the data into ``stack`` as it goes: the same cases are
     accepted (the same answer otherwise: ``None``, left to the full path), with one
-    finiteness reduction over the stack's data and one check of the limits' stack."""
-    n_var, n_eq, n_ineq = stack.n_var, stack.n_eq, stack.n_ineq
+    finiteness reduction over the stack's data and one check of the limits' stack (the
+    checks of :func:`_exact` and :func:`_exact_limits` inlined, against the stack's shapes)."""
     ws = []
     ndarray = np.ndarray
-    for lev, (a_shape, b_shape), A_k, b_k in zip(
-        problem.levels, stack.shapes, stack.A, stack.b, strict=True
-    ):
+    for lev, (a_shape, b_shape, A_k, b_k) in zip(problem.levels, stack.slots, strict=True):
         A, b = lev.A, lev.b
-        if not (  # _exact(A, a_shape) and _exact(b, b_shape), inlined (the hot loop)
+        if not (
             type(A) is ndarray
             and A.dtype is _F64
             and A.shape == a_shape
@@ -499,31 +506,48 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
         A_k[...] = A
         b_k[...] = b
         ws.append(w)
+    n_eq, n_ineq = stack.n_eq, stack.n_ineq
+    (e_shape, E_shape, C_shape), (p_shape, n_shape) = stack.hard_shapes
     E, e, C = problem.E, problem.e, problem.C
     if not (E is None and e is None and n_eq == 0):
-        if not (_exact(E, (n_eq, n_var)) and _exact(e, (n_eq,))):
+        if not (_exact(E, E_shape) and _exact(e, e_shape)):
             return None
         if n_eq:
             stack.E[...] = E
             stack.e[...] = e
     if C is None and n_ineq == 0:
-        C = constant((0, n_var), 0.0)
-    elif not _exact(C, (n_ineq, n_var)):
+        C = constant(C_shape, 0.0)
+    elif not _exact(C, C_shape):
         return None
-    limits = _exact_limits(problem, n_var, n_ineq)
-    if limits is None:
+    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
+    if not (
+        (l is None or _exact(l, p_shape))
+        and (u is None or _exact(u, p_shape))
+        and (lb is None or _exact(lb, n_shape))
+        and (ub is None or _exact(ub, n_shape))
+    ):
         return None
-    stack._fill_hard(C, *limits)
+    names = problem.ineq_names
+    if names is not None and len(names) != n_ineq:
+        return None
+    names = problem.bound_names
+    if names is not None and len(names) != stack.n_var:
+        return None
+    l = constant(p_shape, -np.inf) if l is None else l  # noqa: E741
+    u = constant(p_shape, np.inf) if u is None else u
+    lb = constant(n_shape, -np.inf) if lb is None else lb
+    ub = constant(n_shape, np.inf) if ub is None else ub
+    stack._fill_hard(C, l, u, lb, ub)
     # one sum for every matrix and target (a product with ones): NaN and ±inf propagate into
     # it (as in _validate_fast, an overflow of huge data counts too, and the full path decides)
     if not math.isfinite(np.dot(stack.data, stack.ones)):
         return None
     # every lower limit ≤ its upper one (NaN fails every comparison: NaN limits too), then
     # none +inf (lower) or −inf (upper); over plain floats, cheaper for a few dozen rows
-    lo, hi = stack.hard.lo0.tolist(), stack.hard.hi0.tolist()
+    lo, hi = stack.limits.tolist()
     if not (all(map(operator.le, lo, hi)) and max(lo) < math.inf and min(hi) > -math.inf):
         return None
-    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, *limits, None)
+    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
 
 
 def _finite(arr: FloatArray) -> bool:
