@@ -66,11 +66,13 @@ struct Split {
   Mat null;
 };
 
-Split split(const Mat& M, const Vec& c) {
+// With ``c`` null, only the rank and the null space (z left empty: the same factorisation, the
+// solve skipped).
+Split split(const Mat& M, const Vec* c) {
   const Index d = M.cols();
   Split out;
   if (M.rows() == 0) {
-    out.z = Vec::Zero(d);
+    if (c) out.z = Vec::Zero(d);
     out.null = Mat::Identity(d, d);
     return out;
   }
@@ -80,6 +82,7 @@ Split split(const Mat& M, const Vec& c) {
   out.rank = r;
   const Mat Q = qr.householderQ();
   out.null = Q.rightCols(d - r);
+  if (!c) return out;
   if (r == 0) {
     out.z = Vec::Zero(d);
     return out;
@@ -87,7 +90,7 @@ Split split(const Mat& M, const Vec& c) {
   // M Q1 = Π R1ᵀ (m × r, full column rank): y = argmin ‖Π R1ᵀ y − c‖, z = Q1 y
   const Mat R1t =
       qr.matrixR().topRows(r).template triangularView<Eigen::Upper>().toDenseMatrix().transpose();
-  const Vec pc = qr.colsPermutation().transpose() * c;
+  const Vec pc = qr.colsPermutation().transpose() * (*c);
   Vec y;
   if (r == M.rows()) {
     y = R1t.topRows(r).template triangularView<Eigen::Lower>().solve(pc);
@@ -240,7 +243,7 @@ class Hierarchy {
   // The equality hierarchy's point with K x = k hard; false if K x = k has no solution or the
   // point is not finite.
   bool point(const Mat& K, const Vec& k, Vec& x) const {
-    Split first = split(K, k);
+    Split first = split(K, &k);
     x = first.z;
     if (first.rank < K.rows()) {  // dependent rows: K x = k may have no solution
       const double scale = 1.0 + k.cwiseAbs().maxCoeff() + max_abs(K) * x.cwiseAbs().maxCoeff();
@@ -250,7 +253,8 @@ class Hierarchy {
     for (size_t level = 0; level < A_.size(); ++level) {
       if (Z.cols() == 0) break;
       const Mat AZ = A_[level] * Z;
-      Split s = split(AZ, b_[level] - A_[level] * x);
+      const Vec rest = b_[level] - A_[level] * x;
+      Split s = split(AZ, &rest);
       if (s.rank == 0) continue;
       x += Z * s.z;
       Z = Z * s.null;
@@ -263,14 +267,14 @@ class Hierarchy {
   bool null_spaces() {
     if (unique_ >= 0) return unique_ == 1;
     unique_ = 0;
-    Mat N = E_.rows() ? split(E_, Vec::Zero(E_.rows())).null : Mat::Identity(n_, n_);
+    Mat N = E_.rows() ? split(E_, nullptr).null : Mat::Identity(n_, n_);
     for (size_t level = 0; level < A_.size(); ++level) {
       if (N.cols() == 0) break;
       const Mat AN = A_[level] * N;
       N_.push_back(N);
       NtAt_.push_back(AN.transpose());
       if (max_abs(AN) <= kRankTol * max_abs(A_[level])) continue;  // no influence left
-      N = N * split(AN, Vec::Zero(AN.rows())).null;
+      N = N * split(AN, nullptr).null;
     }
     unique_ = N.cols() == 0 ? 1 : 0;
     return unique_ == 1;
