@@ -291,3 +291,31 @@ def test_compiled_certificate_refuses_non_finite_data():
         x0 = np.full(N, np.nan)  # no row is at a limit at a NaN point: the empty set is tried
         out = _certificate.certify_at(x0, 1e-7, E, e, A, b, G0, lo, hi, 1e-9, 1)
         assert out is None or np.isfinite(out[0]).all()
+
+
+@pytest.mark.parametrize("native", [None, False])
+def test_active_names_follow_each_ticks_sides_and_names(native):
+    """The rows reported at a limit, tick after tick, as the sides that bind change (a variable
+    clipped at its lower bound, then at its upper one, then free) and as the name objects change:
+    a box-clipped least-squares level x = b in lb ≤ x ≤ ub, whose optimum is clip(b) and whose
+    active sides are read off b alone (and the next working-set guess must be the new one)."""
+    rng = np.random.default_rng(5)
+    n = 4
+    lb, ub = -np.ones(n), np.ones(n)
+    names = [
+        [(f"{tag}lo{i}", f"{tag}hi{i}") for i in range(n)] for tag in ("a", "b")
+    ]  # two sets of names, alternated: the same sides must be reported under each tick's own
+    solver = HierarchicalSolver(n, [n], settings=SolverSettings(native=native))
+    for t in range(120):
+        side = rng.integers(-1, 2, size=n)  # −1: below lb, 0: inside, +1: above ub
+        b = 1.5 * side.astype(float)
+        bound_names = names[(t // 3) % 2]
+        res = solver.solve(
+            Problem([Level("L", np.eye(n), b)], lb=lb, ub=ub, bound_names=bound_names)
+        )
+        assert res.ok and res.status == "solved"
+        np.testing.assert_allclose(res.x, np.clip(b, lb, ub), atol=1e-9)
+        expected = tuple(
+            bound_names[i][0] if s < 0 else bound_names[i][1] for i, s in enumerate(side) if s
+        )
+        assert res.active == expected
