@@ -486,7 +486,7 @@ def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
     """``_validate_fast`` copying the data into ``stack`` as it goes: the same cases are
     accepted (the same answer otherwise: ``None``, left to the full path), with one
     finiteness reduction over the stack's data and one check of the limits' stack (the
-    checks of :func:`_exact` and :func:`_exact_limits` inlined, against the stack's shapes)."""
+    checks of ``_exact`` and ``_exact_limits`` inlined, against the stack's shapes)."""
     ws = []
     ndarray = np.ndarray
     for lev, (a_shape, b_shape, A_k, b_k) in zip(problem.levels, stack.slots, strict=True):
