@@ -30,6 +30,7 @@
 #include <cstdint>
 #include <limits>
 #include <optional>
+#include <string>
 #include <tuple>
 #include <vector>
 
@@ -357,6 +358,26 @@ Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
+// One byte per row: bit 0 set at its lower limit (v <= lo + tol (1 + |v|)), bit 1 at its upper
+// one (v >= hi − tol (1 + |v|)), bit 2 when a row at a limit lies beyond one (v < lo or v > hi).
+nb::bytes sides(const Vector1D& v, const Vector1D& lo, const Vector1D& hi, double tol) {
+  const size_t m = v.shape(0);
+  if (lo.shape(0) != m || hi.shape(0) != m)
+    throw nb::value_error("sides: v, lo and hi must have the same length");
+  std::string out(m, '\0');
+  const double* pv = v.data();
+  const double* pl = lo.data();
+  const double* ph = hi.data();
+  for (size_t i = 0; i < m; ++i) {
+    const double vi = pv[i];
+    const double band = tol * (1.0 + std::abs(vi));
+    const bool at_lo = vi <= pl[i] + band, at_hi = vi >= ph[i] - band;
+    const bool beyond = (at_lo || at_hi) && (vi < pl[i] || vi > ph[i]);
+    out[i] = static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
+  }
+  return nb::bytes(out.data(), m);
+}
+
 }  // namespace
 
 NB_MODULE(_certificate, m) {
@@ -369,6 +390,9 @@ NB_MODULE(_certificate, m) {
         nb::arg("A"), nb::arg("b"), nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         nb::arg("rounds"),
         "certify() from the working set of the rows at a limit at x0 (within at_tol).");
+  m.def("sides", &sides, nb::arg("v"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
+        "One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol "
+        "(1 + |v|)), 4 beyond a limit it is at.");
   m.def(
       "nnls_residual",
       [](const Matrix2D& B, const Vector1D& c) {

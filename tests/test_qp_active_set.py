@@ -319,3 +319,52 @@ def test_active_names_follow_each_ticks_sides_and_names(native):
             bound_names[i][0] if s < 0 else bound_names[i][1] for i, s in enumerate(side) if s
         )
         assert res.active == expected
+
+
+def test_compiled_sides_match_the_guards_tests():
+    """``_certificate.sides`` against the guards' own tests on the same row values: the masks of
+    :func:`~hqp_hybrid.qp.guards.at_limits` (bits 1 and 2) and, for the rows at a limit, whether
+    one lies beyond it, where :func:`~hqp_hybrid.qp.guards.names_within` gives up (bit 4); on
+    values placed exactly on the tolerance band's edges and one ulp either side of them, on
+    infinite limits and on NaN values."""
+    from hqp_hybrid.qp import _certificate
+    from hqp_hybrid.qp.guards import names_within
+
+    rng = np.random.default_rng(11)
+    tol = 1e-9
+    m = 64
+    for trial in range(200):
+        lo = -rng.uniform(0.0, 3.0, m)
+        hi = lo + rng.uniform(0.0, 3.0, m)  # (some rows with l = u, nearly)
+        hi[rng.random(m) < 0.1] = lo[rng.random(m) < 0.1].mean()  # (some rows l > u)
+        lo[rng.random(m) < 0.1] = -np.inf
+        hi[rng.random(m) < 0.1] = np.inf
+        v = rng.uniform(-4.0, 4.0, m)
+        pick = rng.integers(0, 6, m)
+        for i in range(m):  # on the edges lo + tol (1 + |v|) and hi − tol (1 + |v|), or a limit
+            target = (lo[i], hi[i])[pick[i] % 2]
+            if not np.isfinite(target) or pick[i] >= 4:
+                continue
+            if pick[i] < 2:
+                v[i] = target
+            else:  # the band's edge at v ≈ target, then one ulp either side
+                edge = target + (1 if pick[i] % 2 == 0 else -1) * tol * (1.0 + abs(target))
+                v[i] = np.nextafter(edge, rng.choice([-np.inf, np.inf])) if trial % 2 else edge
+        if trial % 5 == 0:
+            v[rng.integers(0, m, 3)] = np.nan
+        flags = np.frombuffer(_certificate.sides(v, lo, hi, tol), dtype=np.uint8)
+        band = (np.abs(v) + 1.0) * tol
+        with np.errstate(invalid="ignore"):
+            at_lo, at_hi = v <= lo + band, v >= hi - band
+            beyond = (at_lo | at_hi) & ((v < lo) | (v > hi))
+        np.testing.assert_array_equal(flags & 1 > 0, at_lo)
+        np.testing.assert_array_equal(flags & 2 > 0, at_hi)
+        np.testing.assert_array_equal(flags & 4 > 0, beyond)
+        finite = np.isfinite(v)
+        if finite.all():  # the guards' own functions (G0 = I: the row values are x)
+            hard = HardRows(np.eye(m), np.vstack([lo, hi]), np.ones(m))
+            g_lo, g_hi = at_limits(v, hard, tol)
+            np.testing.assert_array_equal(flags & 1 > 0, g_lo)
+            np.testing.assert_array_equal(flags & 2 > 0, g_hi)
+            names = [(f"lo{i}", f"hi{i}") for i in range(m)]
+            assert (names_within(v, hard, tol, names) is None) == bool((flags & 4).any())

@@ -35,3 +35,9 @@ def certify_at(
 
 def nnls_residual(B: NDArray[np.float64], c: NDArray[np.float64]) -> float:
     """min ‖B λ − c‖ over λ ≥ 0 (Lawson–Hanson)."""
+
+def sides(
+    v: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], tol: float
+) -> bytes:
+    """One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol (1 + |v|)),
+    4 beyond a limit it is at."""

@@ -22,6 +22,7 @@ import numpy as np
 
 from hqp_hybrid import _validate
 from hqp_hybrid.errors import InvalidArgument
+from hqp_hybrid.qp import _certificate
 from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
 from hqp_hybrid.qp.backends import QPBackend, make_backend
 from hqp_hybrid.qp.cascade import (
@@ -35,9 +36,7 @@ from hqp_hybrid.qp.guards import (
     Checked,
     HardRows,
     Stack,
-    at_limits,
     equality_violation,
-    names_within,
     row_names,
     validate,
 )
@@ -149,10 +148,11 @@ class HierarchicalSolver:
             _live(stack.A[:k] + stack.A[k + 1 :], stack.b[:k] + stack.b[k + 1 :])
             for k in range(len(self.level_rows))
         )
-        # the sides at a limit (their masks' bytes) -> their names and working set, for the
-        # names in _at_names (the patterns repeat from tick to tick)
+        # the sides at a limit (``_certificate.sides``' bytes) -> their names, working set and
+        # whether a row lies beyond a limit, for the names in _at_names (the patterns repeat
+        # from tick to tick)
         self._at_names: tuple[RowName, ...] | None = None
-        self._at_cache: dict[bytes, tuple[tuple[str, ...], WorkingSet | None]] = {}
+        self._at_cache: dict[bytes, tuple[tuple[str, ...], WorkingSet | None, bool]] = {}
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
@@ -202,8 +202,8 @@ class HierarchicalSolver:
             if x is not None:  # (finite) every row's value at x: the levels', then G0's
                 values = np.dot(stack.products, x)
                 v = values[stack.rows.shape[0] :]
-                active = names_within(v, hard, self.settings.active_tol, self._names(problem))
-                if active is not None:
+                active, _, beyond = self._sides(v, hard, self._names(problem))
+                if not beyond:  # (no row leaves its limits)
                     return self._result(x, "solved", checked, n_levels, active, 0, values)
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
@@ -365,35 +365,37 @@ class HierarchicalSolver:
             self._working_set = self._band_set = None
         else:
             names = self._names(problem)
-            active, ws = self._at_limits(x, hard, names)
+            active, ws, _ = self._sides(np.dot(hard.G0, x), hard, names)
             self._working_set = ws if active else None
             self._band_set = self._working_set
             if x_band is not None:
-                self._band_set = self._at_limits(x_band, hard, names)[1]
+                self._band_set = self._sides(np.dot(hard.G0, x_band), hard, names)[1]
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations)
 
-    def _at_limits(
-        self, x: FloatArray, hard: HardRows, names: tuple[RowName, ...]
-    ) -> tuple[tuple[str, ...], WorkingSet | None]:
-        """The names of the sides at a limit at x (:func:`~hqp_hybrid.qp.guards.at_limits`,
-        :func:`~hqp_hybrid.qp.guards.row_names`) and their working set (None: no row), made
-        once per pattern of sides and names."""
-        at_lo, at_hi = at_limits(x, hard, self.settings.active_tol)
+    def _sides(
+        self, v: FloatArray, hard: HardRows, names: tuple[RowName, ...]
+    ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
+        """At the row values v = G0 x: the names of the sides at a limit, their working set
+        (None: no row) and whether a row at a limit lies beyond it, exactly (the tests of
+        :func:`~hqp_hybrid.qp.guards.at_limits` and :func:`~hqp_hybrid.qp.guards.names_within`,
+        compiled: ``_certificate.sides``); made once per pattern of sides and names."""
+        code = _certificate.sides(v, hard.lo0, hard.hi0, self.settings.active_tol)
         if names is not self._at_names:
             self._at_names = names
             self._at_cache = {}
-        key = at_lo.tobytes() + at_hi.tobytes()
-        found = self._at_cache.get(key)
+        found = self._at_cache.get(code)
         if found is None:
+            flags = np.frombuffer(code, dtype=np.uint8)
+            at_lo, at_hi = (flags & 1).astype(bool), (flags & 2).astype(bool)
             ws = working_set(at_lo, at_hi)
             if ws is not None:
                 ws.rows.setflags(write=False)
                 ws.upper.setflags(write=False)
-            found = (row_names(at_lo, at_hi, names), ws)
+            found = (row_names(at_lo, at_hi, names), ws, bool((flags & 4).any()))
             if len(self._at_cache) >= _AT_CACHE:
                 self._at_cache.clear()
-            self._at_cache[key] = found
+            self._at_cache[code] = found
         return found
 
     def _accept(
