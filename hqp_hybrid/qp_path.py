@@ -94,7 +94,7 @@ class QPPath:
             )
         x = result.x
         residuals = dict(zip(problem.level_names(), result.level_residuals, strict=True))
-        active = tuple(name for name in result.active if name)
+        active = result.active  # (the solver never reports an empty name)
         degraded: tuple[str, ...] = ()
         if active or result.status != "solved":  # else the optimum is the closed form's
             short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
@@ -106,7 +106,7 @@ class QPPath:
                 if rest is not None:
                     result, residuals = rest
                     x, fault = result.x, "motion_level"
-                    active = tuple(name for name in result.active if name)
+                    active = result.active  # (the solver never reports an empty name)
                     short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
                     degraded = _motion_for_scale(short_levels)
         f_cmd = problem.force_of(x)

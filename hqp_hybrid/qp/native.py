@@ -79,8 +79,9 @@ class NativeHierarchy:
         self.matrix[top : top + m, n:] = np.eye(m)  # w = 0, level by level
         self.matrix[top + m :, :n] = np.eye(n)  # x = 0, last
         rows = big_n + top + m + n
-        self.lower = np.zeros(rows)
-        self.upper = np.zeros(rows)
+        # the lower and upper limits as the rows of one array: each fill below is one copy
+        self.limits = np.zeros((2, rows))
+        self.lower, self.upper = self.limits[0], self.limits[1]
         self.lower[n:big_n] = -np.inf  # w is free
         self.upper[n:big_n] = np.inf
         self.sense = np.zeros(rows, dtype=np.int32)
@@ -105,14 +106,10 @@ class NativeHierarchy:
         stack, n, top, p = self._stack, self._n, self._top, self._p
         self.matrix[:top, :n] = stack.products[:top]
         big_n = self.matrix.shape[1]
-        lo, hi = stack.limits[0], stack.limits[1]
-        self.lower[:n] = lo[p:]
-        self.upper[:n] = hi[p:]
-        rows = slice(big_n, big_n + top - p)
-        self.lower[rows] = stack.rhs
-        self.upper[rows] = stack.rhs
-        self.lower[big_n + top - p : big_n + top] = lo[:p]
-        self.upper[big_n + top - p : big_n + top] = hi[:p]
+        limits, hard = self.limits, stack.limits  # (2, ·): lower, upper
+        limits[:, :n] = hard[:, p:]
+        limits[:, big_n : big_n + top - p] = stack.rhs  # (both rows)
+        limits[:, big_n + top - p : big_n + top] = hard[:, :p]
         return self._call()
 
     def solve_rest(self, band: Band) -> tuple[FloatArray | None, int]:
