@@ -338,23 +338,77 @@ Certified certify(const Matrix2D& E, const Vector1D& e, const std::vector<Matrix
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
+// The hierarchy of a solver's stack (hqp_hybrid.qp.guards.Stack): ``products`` = [E; A_1; …;
+// A_L; G0] (the first ``rhs`` rows with their targets ``rhs`` = [e; b_1; …; b_L]), ``limits`` the
+// (2, rows of G0) lower and upper limits, E its first ``n_eq`` rows, and the levels given by
+// ``spans`` = (first row, rows) pairs, flat. The same copies as hierarchy_of, from three arrays.
+Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
+                             std::int64_t n_eq, const std::vector<std::int64_t>& spans) {
+  const Index total = static_cast<Index>(products.shape(0));
+  const Index n = static_cast<Index>(products.shape(1));
+  const Index n_rows = static_cast<Index>(rhs.shape(0));
+  const Index m = total - n_rows;
+  if (m < 0 || limits.shape(0) != 2 || static_cast<Index>(limits.shape(1)) != m || n_eq < 0 ||
+      n_eq > n_rows || spans.size() % 2 != 0)
+    throw nb::value_error("certify_stack: the stack's arrays do not match");
+  const Eigen::Map<const RowMajor> P(products.data(), total, n);
+  const Eigen::Map<const Vec> r(rhs.data(), n_rows);
+  const Eigen::Map<const RowMajor> L(limits.data(), 2, m);
+  std::vector<Mat> levels;
+  std::vector<Vec> targets;
+  for (size_t i = 0; i < spans.size(); i += 2) {
+    const Index start = static_cast<Index>(spans[i]), rows = static_cast<Index>(spans[i + 1]);
+    if (start < n_eq || rows < 0 || start + rows > n_rows)
+      throw nb::value_error("certify_stack: a level's rows lie outside the stack's");
+    levels.push_back(P.middleRows(start, rows));
+    targets.push_back(r.segment(start, rows));
+  }
+  const Index k = static_cast<Index>(n_eq);
+  return Hierarchy(P.topRows(k), r.head(k), std::move(levels), std::move(targets),
+                   P.bottomRows(m), L.row(0).transpose(), L.row(1).transpose());
+}
+
 // The working set guessed from a point x0 (the rows within at_tol (1 + |G0_i x0|) of a limit,
 // or beyond it; a row at both limits is held at its lower one), certified.
-Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
-                     const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
-                     const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
-                     int rounds) {
-  Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
-  const Vec v = matrix_of(G0) * vector_of(x0);
+// The working set guessed from a point x0 (see certify_at).
+WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const double* lo,
+                   const double* hi) {
+  const Vec v = G0 * vector_of(x0);
   WorkingSet ws;
   for (Index i = 0; i < v.size(); ++i) {
     const double band = at_tol * (1.0 + std::abs(v(i)));
-    const bool at_lo = v(i) <= lo.data()[i] + band, at_hi = v(i) >= hi.data()[i] - band;
+    const bool at_lo = v(i) <= lo[i] + band, at_hi = v(i) >= hi[i] - band;
     if (at_lo || at_hi) {
       ws.rows.push_back(i);
       ws.upper.push_back(!at_lo);
     }
   }
+  return ws;
+}
+
+Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
+                     const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
+                     const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
+                     int rounds) {
+  Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
+  WorkingSet ws = guessed(matrix_of(G0), x0, at_tol, lo.data(), hi.data());
+  return run(hierarchy, std::move(ws), tol, rounds);
+}
+
+// certify_at on a solver's stack (see hierarchy_of_stack): three arrays to pass instead of a
+// dozen.
+Certified certify_at_stack(const Vector1D& x0, double at_tol, const Matrix2D& products,
+                           const Vector1D& rhs, const Matrix2D& limits, std::int64_t n_eq,
+                           const std::vector<std::int64_t>& spans, double tol, int rounds) {
+  Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
+  const Index n_rows = static_cast<Index>(rhs.shape(0));
+  const Index total = static_cast<Index>(products.shape(0));
+  const Index n = static_cast<Index>(products.shape(1));
+  if (static_cast<Index>(x0.shape(0)) != n)
+    throw nb::value_error("certify_at_stack: x0 does not match the stack");
+  const Mat G0 = Eigen::Map<const RowMajor>(products.data(), total, n).bottomRows(total - n_rows);
+  const double* lo = limits.data();
+  WorkingSet ws = guessed(G0, x0, at_tol, lo, lo + (total - n_rows));
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
@@ -390,6 +444,12 @@ NB_MODULE(_certificate, m) {
         nb::arg("A"), nb::arg("b"), nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         nb::arg("rounds"),
         "certify() from the working set of the rows at a limit at x0 (within at_tol).");
+  m.def("certify_at_stack", &certify_at_stack, nb::arg("x0"), nb::arg("at_tol"),
+        nb::arg("products"), nb::arg("rhs"), nb::arg("limits"), nb::arg("n_eq"), nb::arg("spans"),
+        nb::arg("tol"), nb::arg("rounds"),
+        "certify_at() on a solver's stack: products = [E; A_1; ...; A_L; G0], rhs = [e; b_1; "
+        "...; b_L], limits (2, rows of G0), E its first n_eq rows, the levels' (first row, "
+        "rows) pairs flat in spans.");
   m.def("sides", &sides, nb::arg("v"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         "One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol "
         "(1 + |v|)), 4 beyond a limit it is at.");

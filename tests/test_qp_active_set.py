@@ -368,3 +368,67 @@ def test_compiled_sides_match_the_guards_tests():
             np.testing.assert_array_equal(flags & 2 > 0, g_hi)
             names = [(f"lo{i}", f"hi{i}") for i in range(m)]
             assert (names_within(v, hard, tol, names) is None) == bool((flags & 4).any())
+
+
+@pytest.mark.parametrize("n_eq", [0, 1])
+def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
+    """``certified_at_stack`` (the solver's stack and the levels' spans) returns what
+    ``certified_at`` returns given the levels as arrays, bit for bit, with every level or one
+    left out (a band that opened), a level without rows among them, limits that bind; and it
+    refuses spans outside the stack."""
+    from hqp_hybrid.qp import _certificate
+    from hqp_hybrid.qp.active_set import certified_at_stack
+    from hqp_hybrid.qp.guards import Stack
+
+    rng = np.random.default_rng(21 + n_eq)
+    rows = (1, 0, 3, N)
+    stack = Stack(N, rows, n_eq, P)
+    compared = certified = 0
+    for _ in range(60):
+        levels = [
+            Level(f"L{k}", rng.normal(size=(r, N)), 3.0 * rng.normal(size=r))
+            for k, r in enumerate(rows)
+        ]
+        E = rng.normal(size=(n_eq, N)) if n_eq else None
+        e = rng.normal(size=n_eq) if n_eq else None
+        problem = Problem(
+            levels=levels,
+            E=E,
+            e=e,
+            C=rng.normal(size=(P, N)),
+            l=np.full(P, -np.inf),
+            u=rng.uniform(0.5, 3.0, P),
+            lb=-rng.uniform(0.3, 2.0, N),
+            ub=rng.uniform(0.3, 2.0, N),
+        )
+        checked = validate(problem, N, rows, n_eq, P, stack)
+        assert checked.bad is None
+        res = HierarchicalSolver(N, rows, n_eq, P, settings=SolverSettings(native=False)).solve(
+            problem
+        )
+        x0 = res.x + 1e-9 * rng.normal(size=N)  # a point near the optimum: its working set
+        for left_out in (None, 0, 2, 3):
+            keep = [k for k in range(len(rows)) if k != left_out]
+            sub = checked._replace(
+                A=tuple(checked.A[k] for k in keep), b=tuple(checked.b[k] for k in keep)
+            )
+            spans = [i for k in keep if rows[k] for i in (stack.starts[k], rows[k])]
+            ours = certified_at_stack(stack, x0, 1e-7, 1e-9, spans, 2)
+            ref = certified_at(sub, stack.hard, x0, 1e-7, 1e-9, 2)
+            assert (ours is None) == (ref is None)
+            compared += 1
+            if ref is not None:
+                certified += 1
+                assert np.array_equal(ours[0], ref[0])
+                assert np.array_equal(ours[1].rows, ref[1].rows)
+                assert np.array_equal(ours[1].upper, ref[1].upper)
+    assert certified > compared // 4  # (most are certified: the comparison is not vacuous)
+    with pytest.raises(ValueError):  # a level beyond the stack's rows
+        _certificate.certify_at_stack(
+            x0, 1e-7, stack.products, stack.rhs, stack.limits, n_eq, [n_eq, 99], 1e-9, 1
+        )
+    if n_eq:
+        with pytest.raises(ValueError):  # a level over E's rows
+            _certificate.certify_at_stack(
+                x0, 1e-7, stack.products, stack.rhs, stack.limits, n_eq, [0, 1], 1e-9, 1
+            )

@@ -33,6 +33,21 @@ def certify_at(
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
     """:func:`certify` from the working set of the rows at a limit at x0 (within at_tol)."""
 
+def certify_at_stack(
+    x0: NDArray[np.float64],
+    at_tol: float,
+    products: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    limits: NDArray[np.float64],
+    n_eq: int,
+    spans: list[int],
+    tol: float,
+    rounds: int,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
+    """:func:`certify_at` on a solver's stack: ``products`` = [E; A_1; …; A_L; G0], ``rhs`` =
+    [e; b_1; …; b_L], ``limits`` (2, rows of G0), E its first ``n_eq`` rows, the levels'
+    (first row, rows) pairs flat in ``spans``."""
+
 def nnls_residual(B: NDArray[np.float64], c: NDArray[np.float64]) -> float:
     """min ‖B λ − c‖ over λ ≥ 0 (Lawson–Hanson)."""
 

@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from hqp_hybrid.qp import _certificate
-from hqp_hybrid.qp.guards import Checked, HardRows
+from hqp_hybrid.qp.guards import Checked, HardRows, Stack
 from hqp_hybrid.qp.problem import FloatArray
 
 
@@ -95,20 +95,33 @@ def certified_at(
     at_tol: float,
     tol: float,
     rounds: int = 1,
-    levels: tuple[list[FloatArray], list[FloatArray]] | None = None,
 ) -> tuple[FloatArray, WorkingSet] | None:
     """:func:`certified_solution` from the working set a point x0 suggests (such as DAQP's
     tolerance-accurate one): the rows within ``at_tol`` · (1 + |G0_i x0|) of a limit or beyond
-    it, a row at both limits held at its lower one.
-
-    ``levels``: the rows and targets of ``checked``'s levels that have rows, if the caller has
-    them as lists already (the same arrays); None: taken from ``checked``."""
-    if levels is None:
-        levels = _levels(checked)
+    it, a row at both limits held at its lower one."""
+    levels = _levels(checked)
     if levels is None:
         return None
     found = _certificate.certify_at(
         x0, at_tol, checked.E, checked.e, *levels, hard.G0, hard.lo0, hard.hi0, tol, rounds
+    )
+    return None if found is None else (found[0], WorkingSet(found[1], found[2]))
+
+
+def certified_at_stack(
+    stack: Stack,
+    x0: FloatArray,
+    at_tol: float,
+    tol: float,
+    spans: list[int],
+    rounds: int = 1,
+) -> tuple[FloatArray, WorkingSet] | None:
+    """:func:`certified_at` of the data in a solver's :class:`~hqp_hybrid.qp.guards.Stack` (as
+    :func:`~hqp_hybrid.qp.guards.validate` filled it; its limits as they are now), the levels
+    given by ``spans``: the (first row, rows) pairs of those with rows in ``stack.rows``, flat.
+    The same answer, from three arrays instead of a dozen."""
+    found = _certificate.certify_at_stack(
+        x0, at_tol, stack.products, stack.rhs, stack.limits, stack.n_eq, spans, tol, rounds
     )
     return None if found is None else (found[0], WorkingSet(found[1], found[2]))
 

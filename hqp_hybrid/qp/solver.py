@@ -23,7 +23,13 @@ import numpy as np
 from hqp_hybrid import _validate
 from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.qp import _certificate
-from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
+from hqp_hybrid.qp.active_set import (
+    WorkingSet,
+    certified_at,
+    certified_at_stack,
+    certified_solution,
+    working_set,
+)
 from hqp_hybrid.qp.backends import QPBackend, make_backend
 from hqp_hybrid.qp.cascade import (
     Band,
@@ -140,13 +146,13 @@ class HierarchicalSolver:
         self._band_set: WorkingSet | None = None
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
-        # the certificate's levels (those with rows) as lists of the stack's views, made once:
-        # all of them, and without each level k (a band that opened)
+        # the certificate's levels (those with rows) as (first row, rows) pairs in the stack,
+        # flat, made once: all of them, and without each level k (a band that opened)
         stack = self._stack
-        self._live_levels = _live(stack.A, stack.b)
-        self._live_without = tuple(
-            _live(stack.A[:k] + stack.A[k + 1 :], stack.b[:k] + stack.b[k + 1 :])
-            for k in range(len(self.level_rows))
+        spans = [(stack.starts[k], r) for k, r in enumerate(self.level_rows)]
+        self._spans = _flat(spans)
+        self._spans_without = tuple(
+            _flat(spans[:k] + spans[k + 1 :]) for k in range(len(self.level_rows))
         )
         # the sides at a limit (``_certificate.sides``' bytes) -> their names, working set and
         # whether a row lies beyond a limit, for the names in _at_names (the patterns repeat
@@ -336,11 +342,11 @@ class HierarchicalSolver:
             if x is None:
                 return None, iterations
             k_band = band.k
-        if checked.A is self._stack.A:  # (the validated data: the levels' lists made once)
-            levels = self._live_levels if k_band is None else self._live_without[k_band]
-            if levels is None:
+        if checked.A is self._stack.A:  # (the validated data, in the stack)
+            spans = self._spans if k_band is None else self._spans_without[k_band]
+            if not spans:  # (no level: nothing to certify, as certified_at)
                 return None, iterations
-            found = certified_at(checked, hard, x, AT_LIMIT, tol, levels=levels)
+            found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
         else:
             if k_band is not None:
                 checked = _without_level(checked, k_band)
@@ -466,13 +472,9 @@ def _without_level(checked: Checked, k: int) -> Checked:
     )
 
 
-def _live(
-    A: Sequence[FloatArray], b: Sequence[FloatArray]
-) -> tuple[list[FloatArray], list[FloatArray]] | None:
-    """The rows and targets of the levels with rows (None: no level), as the certificate takes
-    them (:func:`~hqp_hybrid.qp.active_set.certified_at`)."""
-    live = [k for k, Ak in enumerate(A) if Ak.shape[0]]
-    return ([A[k] for k in live], [b[k] for k in live]) if live else None
+def _flat(spans: list[tuple[int, int]]) -> list[int]:
+    """The (first row, rows) pairs of the levels with rows, flat (the certificate's spans)."""
+    return [i for start, rows in spans if rows for i in (start, rows)]
 
 
 def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
