@@ -370,6 +370,17 @@ Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, cons
 
 // The working set guessed from a point x0 (the rows within at_tol (1 + |G0_i x0|) of a limit,
 // or beyond it; a row at both limits is held at its lower one), certified.
+// certify on a solver's stack (see hierarchy_of_stack).
+Certified certify_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
+                        std::int64_t n_eq, const std::vector<std::int64_t>& spans,
+                        const Rows1D& rows, const Sides1D& upper, double tol, int rounds) {
+  Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
+  WorkingSet ws;
+  ws.rows.assign(rows.data(), rows.data() + rows.shape(0));
+  ws.upper.assign(upper.data(), upper.data() + upper.shape(0));
+  return run(hierarchy, std::move(ws), tol, rounds);
+}
+
 // The working set guessed from a point x0 (see certify_at).
 WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const double* lo,
                    const double* hi) {
@@ -444,6 +455,9 @@ NB_MODULE(_certificate, m) {
         nb::arg("A"), nb::arg("b"), nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         nb::arg("rounds"),
         "certify() from the working set of the rows at a limit at x0 (within at_tol).");
+  m.def("certify_stack", &certify_stack, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
+        nb::arg("n_eq"), nb::arg("spans"), nb::arg("rows"), nb::arg("upper"), nb::arg("tol"),
+        nb::arg("rounds"), "certify() on a solver's stack (see certify_at_stack).");
   m.def("certify_at_stack", &certify_at_stack, nb::arg("x0"), nb::arg("at_tol"),
         nb::arg("products"), nb::arg("rhs"), nb::arg("limits"), nb::arg("n_eq"), nb::arg("spans"),
         nb::arg("tol"), nb::arg("rounds"),

@@ -372,12 +372,13 @@ def test_compiled_sides_match_the_guards_tests():
 
 @pytest.mark.parametrize("n_eq", [0, 1])
 def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
-    """``certified_at_stack`` (the solver's stack and the levels' spans) returns what
-    ``certified_at`` returns given the levels as arrays, bit for bit, with every level or one
+    """``certified_at_stack`` and ``certified_stack`` (the solver's stack and the levels' spans)
+    return what ``certified_at`` and ``certified_solution`` return given the levels as arrays,
+    bit for bit, with every level or one
     left out (a band that opened), a level without rows among them, limits that bind; and it
     refuses spans outside the stack."""
     from hqp_hybrid.qp import _certificate
-    from hqp_hybrid.qp.active_set import certified_at_stack
+    from hqp_hybrid.qp.active_set import certified_at_stack, certified_stack
     from hqp_hybrid.qp.guards import Stack
 
     rng = np.random.default_rng(21 + n_eq)
@@ -413,15 +414,24 @@ def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
                 A=tuple(checked.A[k] for k in keep), b=tuple(checked.b[k] for k in keep)
             )
             spans = [i for k in keep if rows[k] for i in (stack.starts[k], rows[k])]
-            ours = certified_at_stack(stack, x0, 1e-7, 1e-9, spans, 2)
-            ref = certified_at(sub, stack.hard, x0, 1e-7, 1e-9, 2)
-            assert (ours is None) == (ref is None)
-            compared += 1
-            if ref is not None:
-                certified += 1
-                assert np.array_equal(ours[0], ref[0])
-                assert np.array_equal(ours[1].rows, ref[1].rows)
-                assert np.array_equal(ours[1].upper, ref[1].upper)
+            ws = working_set(*at_limits(res.x, stack.hard, 1e-9))
+            for ours, ref in (
+                (
+                    certified_at_stack(stack, x0, 1e-7, 1e-9, spans, 2),
+                    certified_at(sub, stack.hard, x0, 1e-7, 1e-9, 2),
+                ),
+                (
+                    certified_stack(stack, ws, 1e-9, spans, 2) if ws else None,
+                    certified_solution(sub, stack.hard, ws, 1e-9, 2) if ws else None,
+                ),
+            ):
+                assert (ours is None) == (ref is None)
+                compared += 1
+                if ref is not None:
+                    certified += 1
+                    assert np.array_equal(ours[0], ref[0])
+                    assert np.array_equal(ours[1].rows, ref[1].rows)
+                    assert np.array_equal(ours[1].upper, ref[1].upper)
     assert certified > compared // 4  # (most are certified: the comparison is not vacuous)
     with pytest.raises(ValueError):  # a level beyond the stack's rows
         _certificate.certify_at_stack(

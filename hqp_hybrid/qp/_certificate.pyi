@@ -33,6 +33,19 @@ def certify_at(
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
     """:func:`certify` from the working set of the rows at a limit at x0 (within at_tol)."""
 
+def certify_stack(
+    products: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    limits: NDArray[np.float64],
+    n_eq: int,
+    spans: list[int],
+    rows: NDArray[np.int64],
+    upper: NDArray[np.bool_],
+    tol: float,
+    rounds: int,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]] | None:
+    """:func:`certify` on a solver's stack (see :func:`certify_at_stack`)."""
+
 def certify_at_stack(
     x0: NDArray[np.float64],
     at_tol: float,

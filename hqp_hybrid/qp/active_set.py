@@ -108,6 +108,17 @@ def certified_at(
     return None if found is None else (found[0], WorkingSet(found[1], found[2]))
 
 
+def certified_stack(
+    stack: Stack, ws: WorkingSet, tol: float, spans: list[int], rounds: int = 1
+) -> tuple[FloatArray, WorkingSet] | None:
+    """:func:`certified_solution` of the data in a solver's
+    :class:`~hqp_hybrid.qp.guards.Stack` (see :func:`certified_at_stack`)."""
+    found = _certificate.certify_stack(
+        stack.products, stack.rhs, stack.limits, stack.n_eq, spans, ws.rows, ws.upper, tol, rounds
+    )
+    return None if found is None else (found[0], WorkingSet(found[1], found[2]))
+
+
 def certified_at_stack(
     stack: Stack,
     x0: FloatArray,

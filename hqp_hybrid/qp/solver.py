@@ -28,6 +28,7 @@ from hqp_hybrid.qp.active_set import (
     certified_at,
     certified_at_stack,
     certified_solution,
+    certified_stack,
     working_set,
 )
 from hqp_hybrid.qp.backends import QPBackend, make_backend
@@ -302,14 +303,23 @@ class HierarchicalSolver:
         its variable's bound (the levels above keep their optima: x* lies in the band), which
         is certified again from the working set of the last banded optimum."""
         tol = self.settings.certify_tol
-        first = certified_solution(checked, hard, ws if band is None else self._band_set or ws, tol)
+        stacked = checked.A is self._stack.A  # (the validated data, in the stack)
+        guess = ws if band is None else self._band_set or ws
+        if stacked:
+            first = certified_stack(self._stack, guess, tol, self._spans) if self._spans else None
+        else:
+            first = certified_solution(checked, hard, guess, tol)
         if first is None or band is None:
             return None if first is None else (first[0], None)
         x_star, k = first[0], band.k
         lower = float(hard.lo0[band.row])
         if not band.open(x_star, hard):
             return x_star, None
-        second = certified_solution(_without_level(checked, k), hard, ws, tol)
+        if stacked:
+            spans = self._spans_without[k]
+            second = certified_stack(self._stack, ws, tol, spans) if spans else None
+        else:
+            second = certified_solution(_without_level(checked, k), hard, ws, tol)
         if second is None:
             hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
