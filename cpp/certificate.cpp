@@ -368,8 +368,6 @@ Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, cons
                    P.bottomRows(m), L.row(0).transpose(), L.row(1).transpose());
 }
 
-// The working set guessed from a point x0 (the rows within at_tol (1 + |G0_i x0|) of a limit,
-// or beyond it; a row at both limits is held at its lower one), certified.
 // certify on a solver's stack (see hierarchy_of_stack).
 Certified certify_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
                         std::int64_t n_eq, const std::vector<std::int64_t>& spans,
@@ -381,7 +379,8 @@ Certified certify_stack(const Matrix2D& products, const Vector1D& rhs, const Mat
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
-// The working set guessed from a point x0 (see certify_at).
+// The working set guessed from a point x0: the rows within at_tol (1 + |G0_i x0|) of a limit,
+// or beyond it; a row at both limits is held at its lower one.
 WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const double* lo,
                    const double* hi) {
   const Vec v = G0 * vector_of(x0);
@@ -397,6 +396,7 @@ WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const doubl
   return ws;
 }
 
+// The working set guessed from x0, certified.
 Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
                      const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
                      const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
