@@ -30,6 +30,7 @@
 #include <cstdint>
 #include <limits>
 #include <optional>
+#include <string>
 #include <tuple>
 #include <vector>
 
@@ -66,11 +67,13 @@ struct Split {
   Mat null;
 };
 
-Split split(const Mat& M, const Vec& c) {
+// With ``c`` null, only the rank and the null space (z left empty: the same factorisation, the
+// solve skipped).
+Split split(const Mat& M, const Vec* c) {
   const Index d = M.cols();
   Split out;
   if (M.rows() == 0) {
-    out.z = Vec::Zero(d);
+    if (c) out.z = Vec::Zero(d);
     out.null = Mat::Identity(d, d);
     return out;
   }
@@ -80,6 +83,7 @@ Split split(const Mat& M, const Vec& c) {
   out.rank = r;
   const Mat Q = qr.householderQ();
   out.null = Q.rightCols(d - r);
+  if (!c) return out;
   if (r == 0) {
     out.z = Vec::Zero(d);
     return out;
@@ -87,7 +91,7 @@ Split split(const Mat& M, const Vec& c) {
   // M Q1 = Π R1ᵀ (m × r, full column rank): y = argmin ‖Π R1ᵀ y − c‖, z = Q1 y
   const Mat R1t =
       qr.matrixR().topRows(r).template triangularView<Eigen::Upper>().toDenseMatrix().transpose();
-  const Vec pc = qr.colsPermutation().transpose() * c;
+  const Vec pc = qr.colsPermutation().transpose() * (*c);
   Vec y;
   if (r == M.rows()) {
     y = R1t.topRows(r).template triangularView<Eigen::Lower>().solve(pc);
@@ -240,7 +244,7 @@ class Hierarchy {
   // The equality hierarchy's point with K x = k hard; false if K x = k has no solution or the
   // point is not finite.
   bool point(const Mat& K, const Vec& k, Vec& x) const {
-    Split first = split(K, k);
+    Split first = split(K, &k);
     x = first.z;
     if (first.rank < K.rows()) {  // dependent rows: K x = k may have no solution
       const double scale = 1.0 + k.cwiseAbs().maxCoeff() + max_abs(K) * x.cwiseAbs().maxCoeff();
@@ -250,7 +254,8 @@ class Hierarchy {
     for (size_t level = 0; level < A_.size(); ++level) {
       if (Z.cols() == 0) break;
       const Mat AZ = A_[level] * Z;
-      Split s = split(AZ, b_[level] - A_[level] * x);
+      const Vec rest = b_[level] - A_[level] * x;
+      Split s = split(AZ, &rest);
       if (s.rank == 0) continue;
       x += Z * s.z;
       Z = Z * s.null;
@@ -263,14 +268,14 @@ class Hierarchy {
   bool null_spaces() {
     if (unique_ >= 0) return unique_ == 1;
     unique_ = 0;
-    Mat N = E_.rows() ? split(E_, Vec::Zero(E_.rows())).null : Mat::Identity(n_, n_);
+    Mat N = E_.rows() ? split(E_, nullptr).null : Mat::Identity(n_, n_);
     for (size_t level = 0; level < A_.size(); ++level) {
       if (N.cols() == 0) break;
       const Mat AN = A_[level] * N;
       N_.push_back(N);
       NtAt_.push_back(AN.transpose());
       if (max_abs(AN) <= kRankTol * max_abs(A_[level])) continue;  // no influence left
-      N = N * split(AN, Vec::Zero(AN.rows())).null;
+      N = N * split(AN, nullptr).null;
     }
     unique_ = N.cols() == 0 ? 1 : 0;
     return unique_ == 1;
@@ -333,24 +338,109 @@ Certified certify(const Matrix2D& E, const Vector1D& e, const std::vector<Matrix
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
-// The working set guessed from a point x0 (the rows within at_tol (1 + |G0_i x0|) of a limit,
-// or beyond it; a row at both limits is held at its lower one), certified.
-Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
-                     const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
-                     const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
-                     int rounds) {
-  Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
-  const Vec v = matrix_of(G0) * vector_of(x0);
+// The hierarchy of a solver's stack (hqp_hybrid.qp.guards.Stack): ``products`` = [E; A_1; …;
+// A_L; G0] (the first ``rhs`` rows with their targets ``rhs`` = [e; b_1; …; b_L]), ``limits`` the
+// (2, rows of G0) lower and upper limits, E its first ``n_eq`` rows, and the levels given by
+// ``spans`` = (first row, rows) pairs, flat. The same copies as hierarchy_of, from three arrays.
+Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
+                             std::int64_t n_eq, const std::vector<std::int64_t>& spans) {
+  const Index total = static_cast<Index>(products.shape(0));
+  const Index n = static_cast<Index>(products.shape(1));
+  const Index n_rows = static_cast<Index>(rhs.shape(0));
+  const Index m = total - n_rows;
+  if (m < 0 || limits.shape(0) != 2 || static_cast<Index>(limits.shape(1)) != m || n_eq < 0 ||
+      n_eq > n_rows || spans.size() % 2 != 0)
+    throw nb::value_error("certify_stack: the stack's arrays do not match");
+  const Eigen::Map<const RowMajor> P(products.data(), total, n);
+  const Eigen::Map<const Vec> r(rhs.data(), n_rows);
+  const Eigen::Map<const RowMajor> L(limits.data(), 2, m);
+  std::vector<Mat> levels;
+  std::vector<Vec> targets;
+  for (size_t i = 0; i < spans.size(); i += 2) {
+    const Index start = static_cast<Index>(spans[i]), rows = static_cast<Index>(spans[i + 1]);
+    if (start < n_eq || rows < 0 || start + rows > n_rows)
+      throw nb::value_error("certify_stack: a level's rows lie outside the stack's");
+    levels.push_back(P.middleRows(start, rows));
+    targets.push_back(r.segment(start, rows));
+  }
+  const Index k = static_cast<Index>(n_eq);
+  return Hierarchy(P.topRows(k), r.head(k), std::move(levels), std::move(targets),
+                   P.bottomRows(m), L.row(0).transpose(), L.row(1).transpose());
+}
+
+// certify on a solver's stack (see hierarchy_of_stack).
+Certified certify_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
+                        std::int64_t n_eq, const std::vector<std::int64_t>& spans,
+                        const Rows1D& rows, const Sides1D& upper, double tol, int rounds) {
+  Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
+  WorkingSet ws;
+  ws.rows.assign(rows.data(), rows.data() + rows.shape(0));
+  ws.upper.assign(upper.data(), upper.data() + upper.shape(0));
+  return run(hierarchy, std::move(ws), tol, rounds);
+}
+
+// The working set guessed from a point x0: the rows within at_tol (1 + |G0_i x0|) of a limit,
+// or beyond it; a row at both limits is held at its lower one.
+WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const double* lo,
+                   const double* hi) {
+  const Vec v = G0 * vector_of(x0);
   WorkingSet ws;
   for (Index i = 0; i < v.size(); ++i) {
     const double band = at_tol * (1.0 + std::abs(v(i)));
-    const bool at_lo = v(i) <= lo.data()[i] + band, at_hi = v(i) >= hi.data()[i] - band;
+    const bool at_lo = v(i) <= lo[i] + band, at_hi = v(i) >= hi[i] - band;
     if (at_lo || at_hi) {
       ws.rows.push_back(i);
       ws.upper.push_back(!at_lo);
     }
   }
+  return ws;
+}
+
+// The working set guessed from x0, certified.
+Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
+                     const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
+                     const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
+                     int rounds) {
+  Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
+  WorkingSet ws = guessed(matrix_of(G0), x0, at_tol, lo.data(), hi.data());
   return run(hierarchy, std::move(ws), tol, rounds);
+}
+
+// certify_at on a solver's stack (see hierarchy_of_stack): three arrays to pass instead of a
+// dozen.
+Certified certify_at_stack(const Vector1D& x0, double at_tol, const Matrix2D& products,
+                           const Vector1D& rhs, const Matrix2D& limits, std::int64_t n_eq,
+                           const std::vector<std::int64_t>& spans, double tol, int rounds) {
+  Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
+  const Index n_rows = static_cast<Index>(rhs.shape(0));
+  const Index total = static_cast<Index>(products.shape(0));
+  const Index n = static_cast<Index>(products.shape(1));
+  if (static_cast<Index>(x0.shape(0)) != n)
+    throw nb::value_error("certify_at_stack: x0 does not match the stack");
+  const Mat G0 = Eigen::Map<const RowMajor>(products.data(), total, n).bottomRows(total - n_rows);
+  const double* lo = limits.data();
+  WorkingSet ws = guessed(G0, x0, at_tol, lo, lo + (total - n_rows));
+  return run(hierarchy, std::move(ws), tol, rounds);
+}
+
+// One byte per row: bit 0 set at its lower limit (v <= lo + tol (1 + |v|)), bit 1 at its upper
+// one (v >= hi − tol (1 + |v|)), bit 2 when a row at a limit lies beyond one (v < lo or v > hi).
+nb::bytes sides(const Vector1D& v, const Vector1D& lo, const Vector1D& hi, double tol) {
+  const size_t m = v.shape(0);
+  if (lo.shape(0) != m || hi.shape(0) != m)
+    throw nb::value_error("sides: v, lo and hi must have the same length");
+  std::string out(m, '\0');
+  const double* pv = v.data();
+  const double* pl = lo.data();
+  const double* ph = hi.data();
+  for (size_t i = 0; i < m; ++i) {
+    const double vi = pv[i];
+    const double band = tol * (1.0 + std::abs(vi));
+    const bool at_lo = vi <= pl[i] + band, at_hi = vi >= ph[i] - band;
+    const bool beyond = (at_lo || at_hi) && (vi < pl[i] || vi > ph[i]);
+    out[i] = static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
+  }
+  return nb::bytes(out.data(), m);
 }
 
 }  // namespace
@@ -365,6 +455,18 @@ NB_MODULE(_certificate, m) {
         nb::arg("A"), nb::arg("b"), nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         nb::arg("rounds"),
         "certify() from the working set of the rows at a limit at x0 (within at_tol).");
+  m.def("certify_stack", &certify_stack, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
+        nb::arg("n_eq"), nb::arg("spans"), nb::arg("rows"), nb::arg("upper"), nb::arg("tol"),
+        nb::arg("rounds"), "certify() on a solver's stack (see certify_at_stack).");
+  m.def("certify_at_stack", &certify_at_stack, nb::arg("x0"), nb::arg("at_tol"),
+        nb::arg("products"), nb::arg("rhs"), nb::arg("limits"), nb::arg("n_eq"), nb::arg("spans"),
+        nb::arg("tol"), nb::arg("rounds"),
+        "certify_at() on a solver's stack: products = [E; A_1; ...; A_L; G0], rhs = [e; b_1; "
+        "...; b_L], limits (2, rows of G0), E its first n_eq rows, the levels' (first row, "
+        "rows) pairs flat in spans.");
+  m.def("sides", &sides, nb::arg("v"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
+        "One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol "
+        "(1 + |v|)), 4 beyond a limit it is at.");
   m.def(
       "nnls_residual",
       [](const Matrix2D& B, const Vector1D& c) {

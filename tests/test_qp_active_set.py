@@ -291,3 +291,154 @@ def test_compiled_certificate_refuses_non_finite_data():
         x0 = np.full(N, np.nan)  # no row is at a limit at a NaN point: the empty set is tried
         out = _certificate.certify_at(x0, 1e-7, E, e, A, b, G0, lo, hi, 1e-9, 1)
         assert out is None or np.isfinite(out[0]).all()
+
+
+@pytest.mark.parametrize("native", [None, False])
+def test_active_names_follow_each_ticks_sides_and_names(native):
+    """The rows reported at a limit, tick after tick, as the sides that bind change (a variable
+    clipped at its lower bound, then at its upper one, then free) and as the name objects change:
+    a box-clipped least-squares level x = b in lb ≤ x ≤ ub, whose optimum is clip(b) and whose
+    active sides are read off b alone (and the next working-set guess must be the new one)."""
+    rng = np.random.default_rng(5)
+    n = 4
+    lb, ub = -np.ones(n), np.ones(n)
+    names = [
+        [(f"{tag}lo{i}", f"{tag}hi{i}") for i in range(n)] for tag in ("a", "b")
+    ]  # two sets of names, alternated: the same sides must be reported under each tick's own
+    solver = HierarchicalSolver(n, [n], settings=SolverSettings(native=native))
+    for t in range(120):
+        side = rng.integers(-1, 2, size=n)  # −1: below lb, 0: inside, +1: above ub
+        b = 1.5 * side.astype(float)
+        bound_names = names[(t // 3) % 2]
+        res = solver.solve(
+            Problem([Level("L", np.eye(n), b)], lb=lb, ub=ub, bound_names=bound_names)
+        )
+        assert res.ok and res.status == "solved"
+        np.testing.assert_allclose(res.x, np.clip(b, lb, ub), atol=1e-9)
+        expected = tuple(
+            bound_names[i][0] if s < 0 else bound_names[i][1] for i, s in enumerate(side) if s
+        )
+        assert res.active == expected
+
+
+def test_compiled_sides_match_the_guards_tests():
+    """``_certificate.sides`` against the guards' own tests on the same row values: the masks of
+    :func:`~hqp_hybrid.qp.guards.at_limits` (bits 1 and 2) and, for the rows at a limit, whether
+    one lies beyond it, where :func:`~hqp_hybrid.qp.guards.names_within` gives up (bit 4); on
+    values placed exactly on the tolerance band's edges and one ulp either side of them, on
+    infinite limits and on NaN values."""
+    from hqp_hybrid.qp import _certificate
+    from hqp_hybrid.qp.guards import names_within
+
+    rng = np.random.default_rng(11)
+    tol = 1e-9
+    m = 64
+    for trial in range(200):
+        lo = -rng.uniform(0.0, 3.0, m)
+        hi = lo + rng.uniform(0.0, 3.0, m)  # (some rows with l = u, nearly)
+        hi[rng.random(m) < 0.1] = lo[rng.random(m) < 0.1].mean()  # (some rows l > u)
+        lo[rng.random(m) < 0.1] = -np.inf
+        hi[rng.random(m) < 0.1] = np.inf
+        v = rng.uniform(-4.0, 4.0, m)
+        pick = rng.integers(0, 6, m)
+        for i in range(m):  # on the edges lo + tol (1 + |v|) and hi − tol (1 + |v|), or a limit
+            target = (lo[i], hi[i])[pick[i] % 2]
+            if not np.isfinite(target) or pick[i] >= 4:
+                continue
+            if pick[i] < 2:
+                v[i] = target
+            else:  # the band's edge at v ≈ target, then one ulp either side
+                edge = target + (1 if pick[i] % 2 == 0 else -1) * tol * (1.0 + abs(target))
+                v[i] = np.nextafter(edge, rng.choice([-np.inf, np.inf])) if trial % 2 else edge
+        if trial % 5 == 0:
+            v[rng.integers(0, m, 3)] = np.nan
+        flags = np.frombuffer(_certificate.sides(v, lo, hi, tol), dtype=np.uint8)
+        band = (np.abs(v) + 1.0) * tol
+        with np.errstate(invalid="ignore"):
+            at_lo, at_hi = v <= lo + band, v >= hi - band
+            beyond = (at_lo | at_hi) & ((v < lo) | (v > hi))
+        np.testing.assert_array_equal(flags & 1 > 0, at_lo)
+        np.testing.assert_array_equal(flags & 2 > 0, at_hi)
+        np.testing.assert_array_equal(flags & 4 > 0, beyond)
+        finite = np.isfinite(v)
+        if finite.all():  # the guards' own functions (G0 = I: the row values are x)
+            hard = HardRows(np.eye(m), np.vstack([lo, hi]), np.ones(m))
+            g_lo, g_hi = at_limits(v, hard, tol)
+            np.testing.assert_array_equal(flags & 1 > 0, g_lo)
+            np.testing.assert_array_equal(flags & 2 > 0, g_hi)
+            names = [(f"lo{i}", f"hi{i}") for i in range(m)]
+            assert (names_within(v, hard, tol, names) is None) == bool((flags & 4).any())
+
+
+@pytest.mark.parametrize("n_eq", [0, 1])
+def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
+    """``certified_at_stack`` and ``certified_stack`` (the solver's stack and the levels' spans)
+    return what ``certified_at`` and ``certified_solution`` return given the levels as arrays,
+    bit for bit, with every level or one
+    left out (a band that opened), a level without rows among them, limits that bind; and it
+    refuses spans outside the stack."""
+    from hqp_hybrid.qp import _certificate
+    from hqp_hybrid.qp.active_set import certified_at_stack, certified_stack
+    from hqp_hybrid.qp.guards import Stack
+
+    rng = np.random.default_rng(21 + n_eq)
+    rows = (1, 0, 3, N)
+    stack = Stack(N, rows, n_eq, P)
+    compared = certified = 0
+    for _ in range(60):
+        levels = [
+            Level(f"L{k}", rng.normal(size=(r, N)), 3.0 * rng.normal(size=r))
+            for k, r in enumerate(rows)
+        ]
+        E = rng.normal(size=(n_eq, N)) if n_eq else None
+        e = rng.normal(size=n_eq) if n_eq else None
+        problem = Problem(
+            levels=levels,
+            E=E,
+            e=e,
+            C=rng.normal(size=(P, N)),
+            l=np.full(P, -np.inf),
+            u=rng.uniform(0.5, 3.0, P),
+            lb=-rng.uniform(0.3, 2.0, N),
+            ub=rng.uniform(0.3, 2.0, N),
+        )
+        checked = validate(problem, N, rows, n_eq, P, stack)
+        assert checked.bad is None
+        res = HierarchicalSolver(N, rows, n_eq, P, settings=SolverSettings(native=False)).solve(
+            problem
+        )
+        x0 = res.x + 1e-9 * rng.normal(size=N)  # a point near the optimum: its working set
+        for left_out in (None, 0, 2, 3):
+            keep = [k for k in range(len(rows)) if k != left_out]
+            sub = checked._replace(
+                A=tuple(checked.A[k] for k in keep), b=tuple(checked.b[k] for k in keep)
+            )
+            spans = [i for k in keep if rows[k] for i in (stack.starts[k], rows[k])]
+            ws = working_set(*at_limits(res.x, stack.hard, 1e-9))
+            for ours, ref in (
+                (
+                    certified_at_stack(stack, x0, 1e-7, 1e-9, spans, 2),
+                    certified_at(sub, stack.hard, x0, 1e-7, 1e-9, 2),
+                ),
+                (
+                    certified_stack(stack, ws, 1e-9, spans, 2) if ws else None,
+                    certified_solution(sub, stack.hard, ws, 1e-9, 2) if ws else None,
+                ),
+            ):
+                assert (ours is None) == (ref is None)
+                compared += 1
+                if ref is not None:
+                    certified += 1
+                    assert np.array_equal(ours[0], ref[0])
+                    assert np.array_equal(ours[1].rows, ref[1].rows)
+                    assert np.array_equal(ours[1].upper, ref[1].upper)
+    assert certified > compared // 4  # (most are certified: the comparison is not vacuous)
+    with pytest.raises(ValueError):  # a level beyond the stack's rows
+        _certificate.certify_at_stack(
+            x0, 1e-7, stack.products, stack.rhs, stack.limits, n_eq, [n_eq, 99], 1e-9, 1
+        )
+    if n_eq:
+        with pytest.raises(ValueError):  # a level over E's rows
+            _certificate.certify_at_stack(
+                x0, 1e-7, stack.products, stack.rhs, stack.limits, n_eq, [0, 1], 1e-9, 1
+            )

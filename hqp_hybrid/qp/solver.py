@@ -22,7 +22,15 @@ import numpy as np
 
 from hqp_hybrid import _validate
 from hqp_hybrid.errors import InvalidArgument
-from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
+from hqp_hybrid.qp import _certificate
+from hqp_hybrid.qp.active_set import (
+    WorkingSet,
+    certified_at,
+    certified_at_stack,
+    certified_solution,
+    certified_stack,
+    working_set,
+)
 from hqp_hybrid.qp.backends import QPBackend, make_backend
 from hqp_hybrid.qp.cascade import (
     Band,
@@ -35,9 +43,7 @@ from hqp_hybrid.qp.guards import (
     Checked,
     HardRows,
     Stack,
-    at_limits,
     equality_violation,
-    names_within,
     row_names,
     validate,
 )
@@ -54,6 +60,9 @@ _RATE_GAIN, _PROBE = 0.1, 8
 #: DAQP's hierarchical mode: a backoff band narrower than this (times 1 + the level's target)
 #: is taken as none (DAQP's point is within about 1e-7 of the optimum).
 _NO_BAND = 1e-6
+
+#: At most this many patterns of sides at a limit are remembered (their names, working set).
+_AT_CACHE = 1024
 
 #: The priority modes: a strict cascade, or one weighted QP.
 PRIORITIES: tuple[str, ...] = ("strict", "weighted")
@@ -138,6 +147,19 @@ class HierarchicalSolver:
         self._band_set: WorkingSet | None = None
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
+        # the certificate's levels (those with rows) as (first row, rows) pairs in the stack,
+        # flat, made once: all of them, and without each level k (a band that opened)
+        stack = self._stack
+        spans = [(stack.starts[k], r) for k, r in enumerate(self.level_rows)]
+        self._spans = _flat(spans)
+        self._spans_without = tuple(
+            _flat(spans[:k] + spans[k + 1 :]) for k in range(len(self.level_rows))
+        )
+        # the sides at a limit (``_certificate.sides``' bytes) -> their names, working set and
+        # whether a row lies beyond a limit, for the names in _at_names (the patterns repeat
+        # from tick to tick)
+        self._at_names: tuple[RowName, ...] | None = None
+        self._at_cache: dict[bytes, tuple[tuple[str, ...], WorkingSet | None, bool]] = {}
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
@@ -187,8 +209,8 @@ class HierarchicalSolver:
             if x is not None:  # (finite) every row's value at x: the levels', then G0's
                 values = np.dot(stack.products, x)
                 v = values[stack.rows.shape[0] :]
-                active = names_within(v, hard, self.settings.active_tol, self._names(problem))
-                if active is not None:
+                active, _, beyond = self._sides(v, hard, self._names(problem))
+                if not beyond:  # (no row leaves its limits)
                     return self._result(x, "solved", checked, n_levels, active, 0, values)
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
@@ -281,14 +303,23 @@ class HierarchicalSolver:
         its variable's bound (the levels above keep their optima: x* lies in the band), which
         is certified again from the working set of the last banded optimum."""
         tol = self.settings.certify_tol
-        first = certified_solution(checked, hard, ws if band is None else self._band_set or ws, tol)
+        stacked = checked.A is self._stack.A  # (the validated data, in the stack)
+        guess = ws if band is None else self._band_set or ws
+        if stacked:
+            first = certified_stack(self._stack, guess, tol, self._spans) if self._spans else None
+        else:
+            first = certified_solution(checked, hard, guess, tol)
         if first is None or band is None:
             return None if first is None else (first[0], None)
         x_star, k = first[0], band.k
         lower = float(hard.lo0[band.row])
         if not band.open(x_star, hard):
             return x_star, None
-        second = certified_solution(_without_level(checked, k), hard, ws, tol)
+        if stacked:
+            spans = self._spans_without[k]
+            second = certified_stack(self._stack, ws, tol, spans) if spans else None
+        else:
+            second = certified_solution(_without_level(checked, k), hard, ws, tol)
         if second is None:
             hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
@@ -314,13 +345,22 @@ class HierarchicalSolver:
             return None, iterations
         # the band's edge from DAQP's point (within its tolerance of the exact one); a band
         # narrower than that tolerance is none
+        k_band: int | None = None  # the level emptied (its band opened)
         if band is not None and band.open(x, hard, _NO_BAND):
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
                 return None, iterations
-            checked = _without_level(checked, band.k)
-        found = certified_at(checked, hard, x, AT_LIMIT, tol)
+            k_band = band.k
+        if checked.A is self._stack.A:  # (the validated data, in the stack)
+            spans = self._spans if k_band is None else self._spans_without[k_band]
+            if not spans:  # (no level: nothing to certify, as certified_at)
+                return None, iterations
+            found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
+        else:
+            if k_band is not None:
+                checked = _without_level(checked, k_band)
+            found = certified_at(checked, hard, x, AT_LIMIT, tol)
         return (None if found is None else found[0]), iterations
 
     def _finish(
@@ -340,15 +380,39 @@ class HierarchicalSolver:
             active: tuple[str, ...] = ()
             self._working_set = self._band_set = None
         else:
-            at_lo, at_hi = at_limits(x, hard, self.settings.active_tol)
-            active = row_names(at_lo, at_hi, self._names(problem))
-            self._working_set = working_set(at_lo, at_hi) if active else None
+            names = self._names(problem)
+            active, ws, _ = self._sides(np.dot(hard.G0, x), hard, names)
+            self._working_set = ws if active else None
             self._band_set = self._working_set
             if x_band is not None:
-                band_lo, band_hi = at_limits(x_band, hard, self.settings.active_tol)
-                self._band_set = working_set(band_lo, band_hi)
+                self._band_set = self._sides(np.dot(hard.G0, x_band), hard, names)[1]
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations)
+
+    def _sides(
+        self, v: FloatArray, hard: HardRows, names: tuple[RowName, ...]
+    ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
+        """At the row values v = G0 x: the names of the sides at a limit, their working set
+        (None: no row) and whether a row at a limit lies beyond it, exactly (the tests of
+        :func:`~hqp_hybrid.qp.guards.at_limits` and :func:`~hqp_hybrid.qp.guards.names_within`,
+        compiled: ``_certificate.sides``); made once per pattern of sides and names."""
+        code = _certificate.sides(v, hard.lo0, hard.hi0, self.settings.active_tol)
+        if names is not self._at_names:
+            self._at_names = names
+            self._at_cache = {}
+        found = self._at_cache.get(code)
+        if found is None:
+            flags = np.frombuffer(code, dtype=np.uint8)
+            at_lo, at_hi = (flags & 1).astype(bool), (flags & 2).astype(bool)
+            ws = working_set(at_lo, at_hi)
+            if ws is not None:
+                ws.rows.setflags(write=False)
+                ws.upper.setflags(write=False)
+            found = (row_names(at_lo, at_hi, names), ws, bool((flags & 4).any()))
+            if len(self._at_cache) >= _AT_CACHE:
+                self._at_cache.clear()
+            self._at_cache[code] = found
+        return found
 
     def _accept(
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
@@ -390,16 +454,9 @@ class HierarchicalSolver:
             residuals = self._nan_residuals
         else:
             residuals = self._residuals(x, values)
-        return QPResult(
-            x=x,
-            ok=x is not None,
-            status=status,
-            level_residuals=residuals,
-            levels_solved=solved,
-            active=active,
-            iterations=iterations,
-            backend=self.backend,
-        )
+        # (x, ok, status, level_residuals, levels_solved, active, iterations, backend)
+        ok = x is not None
+        return QPResult(x, ok, status, residuals, solved, active, iterations, self.backend)
 
     def _residuals(self, x: FloatArray, values: FloatArray | None) -> tuple[float, ...]:
         """‖A_k x − b_k‖ of each level (0 for a level without rows), from one product with
@@ -423,6 +480,11 @@ def _without_level(checked: Checked, k: int) -> Checked:
         b=checked.b[:k] + checked.b[k + 1 :],
         weights=checked.weights[:k] + checked.weights[k + 1 :],
     )
+
+
+def _flat(spans: list[tuple[int, int]]) -> list[int]:
+    """The (first row, rows) pairs of the levels with rows, flat (the certificate's spans)."""
+    return [i for start, rows in spans if rows for i in (start, rows)]
 
 
 def _band(problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
