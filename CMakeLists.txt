@@ -19,7 +19,8 @@ if(NOT eigen_found EQUAL 0)
   message(FATAL_ERROR "Eigen's headers not found (the cmeel-eigen wheel provides them)")
 endif()
 
-# numpy's C API headers (the laws read and make their arrays through it: cheaper per array).
+# numpy's C API headers (both modules read and make their arrays through it: cheaper per
+# array than nanobind's casters).
 execute_process(
   COMMAND "${Python_EXECUTABLE}" -c "import numpy; print(numpy.get_include())"
   OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE NUMPY_INCLUDE_DIR
@@ -36,11 +37,10 @@ endif()
 function(hqp_module name source destination)
   nanobind_add_module(${name} NB_STATIC ${source})
   target_compile_features(${name} PRIVATE cxx_std_17)
-  target_include_directories(${name} SYSTEM PRIVATE "${EIGEN_INCLUDE_DIR}")
+  target_include_directories(${name} SYSTEM PRIVATE "${EIGEN_INCLUDE_DIR}" "${NUMPY_INCLUDE_DIR}")
   target_compile_definitions(${name} PRIVATE EIGEN_MPL2_ONLY)
   install(TARGETS ${name} LIBRARY DESTINATION ${destination})
 endfunction()
 
 hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
 hqp_module(_kernels cpp/kernels.cpp hqp_hybrid)
-target_include_directories(_kernels SYSTEM PRIVATE "${NUMPY_INCLUDE_DIR}")

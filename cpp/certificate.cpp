@@ -16,11 +16,9 @@
 // Ranks, null spaces and minimum-norm solutions come from Householder QR with column pivoting
 // (a pivot counts when above 1e-10 of the largest), the dense factorisation that is cheapest at
 // these sizes (N ≤ 30, a few dozen rows).
+#include "numpy_views.hpp"
+
 #include <nanobind/nanobind.h>
-#include <nanobind/eigen/dense.h>
-#include <nanobind/ndarray.h>
-#include <nanobind/stl/optional.h>
-#include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
 #include <Eigen/Dense>
@@ -29,9 +27,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
-#include <optional>
 #include <string>
-#include <tuple>
 #include <vector>
 
 namespace nb = nanobind;
@@ -39,23 +35,17 @@ using Eigen::Index;
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
 using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using IndexVec = Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1>;
-using BoolVec = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
-using Matrix2D = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using Vector1D = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+namespace nv = numpy_views;
+using nb::handle;
 
 namespace {
 
 constexpr double kRankTol = 1e-10;
 
-Mat matrix_of(const Matrix2D& a) {
-  return Eigen::Map<const RowMajor>(a.data(), static_cast<Index>(a.shape(0)),
-                                    static_cast<Index>(a.shape(1)));
-}
+// Copies of a 2-D and a 1-D float64 array (read through numpy's C API: cpp/numpy_views.hpp).
+Mat matrix_of(handle a, const char* name) { return nv::matrix(a, -1, -1, name); }
 
-Vec vector_of(const Vector1D& a) {
-  return Eigen::Map<const Vec>(a.data(), static_cast<Index>(a.shape(0)));
-}
+Vec vector_of(handle a, const char* name) { return nv::vector(a, -1, name); }
 
 double max_abs(const Mat& m) { return m.size() ? m.cwiseAbs().maxCoeff() : 0.0; }
 
@@ -292,21 +282,31 @@ class Hierarchy {
   int unique_ = -1;
 };
 
-using Certified = std::optional<std::tuple<Vec, IndexVec, BoolVec>>;
-using Rows1D = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using Sides1D = nb::ndarray<const bool, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+// (x, rows, upper) of a certified optimum as numpy arrays (float64, int64, bool), or None.
+using Certified = nb::object;
 
-Hierarchy hierarchy_of(const Matrix2D& E, const Vector1D& e, const std::vector<Matrix2D>& A,
-                       const std::vector<Vector1D>& b, const Matrix2D& G0, const Vector1D& lo,
-                       const Vector1D& hi) {
+Hierarchy hierarchy_of(handle E, handle e, const std::vector<handle>& A,
+                       const std::vector<handle>& b, handle G0, handle lo, handle hi) {
+  if (A.size() != b.size()) throw nb::value_error("A and b must have one entry per level");
   std::vector<Mat> levels;
   std::vector<Vec> targets;
   for (size_t i = 0; i < A.size(); ++i) {
-    levels.push_back(matrix_of(A[i]));
-    targets.push_back(vector_of(b[i]));
+    levels.push_back(matrix_of(A[i], "A[k]"));
+    targets.push_back(vector_of(b[i], "b[k]"));
   }
-  return Hierarchy(matrix_of(E), vector_of(e), std::move(levels), std::move(targets),
-                   matrix_of(G0), vector_of(lo), vector_of(hi));
+  return Hierarchy(matrix_of(E, "E"), vector_of(e, "e"), std::move(levels), std::move(targets),
+                   matrix_of(G0, "G0"), vector_of(lo, "lo"), vector_of(hi, "hi"));
+}
+
+// The working set given as rows (int64) and sides (bool, True: upper).
+WorkingSet working_set_of(handle rows, handle upper) {
+  const auto [r, n] = nv::typed_vector<std::int64_t>(rows, NPY_INT64, "rows");
+  const auto [u, m] = nv::typed_vector<npy_bool>(upper, NPY_BOOL, "upper");
+  if (n != m) throw nb::value_error("rows and upper must have the same length");
+  WorkingSet ws;
+  ws.rows.assign(r, r + n);
+  ws.upper.assign(u, u + m);
+  return ws;
 }
 
 // Up to ``rounds`` working sets from ``ws``: the first certified one with its point.
@@ -315,45 +315,40 @@ Certified run(Hierarchy& hierarchy, WorkingSet ws, double tol, int rounds) {
   for (int round = 0; round < rounds; ++round) {
     const Outcome outcome = hierarchy.attempt(ws, tol, x);
     if (outcome == Outcome::kNext) continue;
-    if (outcome == Outcome::kGiveUp) return std::nullopt;
-    IndexVec out_rows(static_cast<Index>(ws.rows.size()));
-    BoolVec out_upper(static_cast<Index>(ws.rows.size()));
-    for (size_t i = 0; i < ws.rows.size(); ++i) {
-      out_rows(static_cast<Index>(i)) = ws.rows[i];
-      out_upper(static_cast<Index>(i)) = ws.upper[i];
+    if (outcome == Outcome::kGiveUp) return nb::none();
+    const Index k = static_cast<Index>(ws.rows.size());
+    auto [x_obj, x_out] = nv::new_vector(x.size());
+    x_out = x;
+    auto [rows_obj, rows] = nv::new_typed_vector<std::int64_t>(k, NPY_INT64);
+    auto [upper_obj, upper] = nv::new_typed_vector<npy_bool>(k, NPY_BOOL);
+    for (Index i = 0; i < k; ++i) {
+      rows[i] = ws.rows[static_cast<size_t>(i)];
+      upper[i] = ws.upper[static_cast<size_t>(i)] ? 1 : 0;
     }
-    return std::make_tuple(std::move(x), std::move(out_rows), std::move(out_upper));
+    return nb::make_tuple(x_obj, rows_obj, upper_obj);
   }
-  return std::nullopt;
+  return nb::none();
 }
 
-Certified certify(const Matrix2D& E, const Vector1D& e, const std::vector<Matrix2D>& A,
-                  const std::vector<Vector1D>& b, const Matrix2D& G0, const Vector1D& lo,
-                  const Vector1D& hi, const Rows1D& rows, const Sides1D& upper, double tol,
+Certified certify(handle E, handle e, const std::vector<handle>& A, const std::vector<handle>& b,
+                  handle G0, handle lo, handle hi, handle rows, handle upper, double tol,
                   int rounds) {
   Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
-  WorkingSet ws;
-  ws.rows.assign(rows.data(), rows.data() + rows.shape(0));
-  ws.upper.assign(upper.data(), upper.data() + upper.shape(0));
-  return run(hierarchy, std::move(ws), tol, rounds);
+  return run(hierarchy, working_set_of(rows, upper), tol, rounds);
 }
 
 // The hierarchy of a solver's stack (hqp_hybrid.qp.guards.Stack): ``products`` = [E; A_1; …;
 // A_L; G0] (the first ``rhs`` rows with their targets ``rhs`` = [e; b_1; …; b_L]), ``limits`` the
 // (2, rows of G0) lower and upper limits, E its first ``n_eq`` rows, and the levels given by
 // ``spans`` = (first row, rows) pairs, flat. The same copies as hierarchy_of, from three arrays.
-Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
-                             std::int64_t n_eq, const std::vector<std::int64_t>& spans) {
-  const Index total = static_cast<Index>(products.shape(0));
-  const Index n = static_cast<Index>(products.shape(1));
-  const Index n_rows = static_cast<Index>(rhs.shape(0));
-  const Index m = total - n_rows;
-  if (m < 0 || limits.shape(0) != 2 || static_cast<Index>(limits.shape(1)) != m || n_eq < 0 ||
-      n_eq > n_rows || spans.size() % 2 != 0)
+Hierarchy hierarchy_of_stack(handle products_, handle rhs_, handle limits_, std::int64_t n_eq,
+                             const std::vector<std::int64_t>& spans) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const auto r = nv::vector(rhs_, -1, "rhs");
+  const Index total = P.rows(), n_rows = r.size(), m = total - n_rows;
+  if (m < 0 || n_eq < 0 || n_eq > n_rows || spans.size() % 2 != 0)
     throw nb::value_error("certify_stack: the stack's arrays do not match");
-  const Eigen::Map<const RowMajor> P(products.data(), total, n);
-  const Eigen::Map<const Vec> r(rhs.data(), n_rows);
-  const Eigen::Map<const RowMajor> L(limits.data(), 2, m);
+  const auto L = nv::matrix(limits_, 2, m, "limits");
   std::vector<Mat> levels;
   std::vector<Vec> targets;
   for (size_t i = 0; i < spans.size(); i += 2) {
@@ -369,25 +364,22 @@ Hierarchy hierarchy_of_stack(const Matrix2D& products, const Vector1D& rhs, cons
 }
 
 // certify on a solver's stack (see hierarchy_of_stack).
-Certified certify_stack(const Matrix2D& products, const Vector1D& rhs, const Matrix2D& limits,
-                        std::int64_t n_eq, const std::vector<std::int64_t>& spans,
-                        const Rows1D& rows, const Sides1D& upper, double tol, int rounds) {
+Certified certify_stack(handle products, handle rhs, handle limits, std::int64_t n_eq,
+                        const std::vector<std::int64_t>& spans, handle rows, handle upper,
+                        double tol, int rounds) {
   Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
-  WorkingSet ws;
-  ws.rows.assign(rows.data(), rows.data() + rows.shape(0));
-  ws.upper.assign(upper.data(), upper.data() + upper.shape(0));
-  return run(hierarchy, std::move(ws), tol, rounds);
+  return run(hierarchy, working_set_of(rows, upper), tol, rounds);
 }
 
 // The working set guessed from a point x0: the rows within at_tol (1 + |G0_i x0|) of a limit,
 // or beyond it; a row at both limits is held at its lower one.
-WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const double* lo,
-                   const double* hi) {
-  const Vec v = G0 * vector_of(x0);
+WorkingSet guessed(const Mat& G0, const Vec& x0, double at_tol, const Vec& lo, const Vec& hi) {
+  if (x0.size() != G0.cols()) throw nb::value_error("x0 does not match the hard rows");
+  const Vec v = G0 * x0;
   WorkingSet ws;
   for (Index i = 0; i < v.size(); ++i) {
     const double band = at_tol * (1.0 + std::abs(v(i)));
-    const bool at_lo = v(i) <= lo[i] + band, at_hi = v(i) >= hi[i] - band;
+    const bool at_lo = v(i) <= lo(i) + band, at_hi = v(i) >= hi(i) - band;
     if (at_lo || at_hi) {
       ws.rows.push_back(i);
       ws.upper.push_back(!at_lo);
@@ -397,55 +389,52 @@ WorkingSet guessed(const Mat& G0, const Vector1D& x0, double at_tol, const doubl
 }
 
 // The working set guessed from x0, certified.
-Certified certify_at(const Vector1D& x0, double at_tol, const Matrix2D& E, const Vector1D& e,
-                     const std::vector<Matrix2D>& A, const std::vector<Vector1D>& b,
-                     const Matrix2D& G0, const Vector1D& lo, const Vector1D& hi, double tol,
+Certified certify_at(handle x0, double at_tol, handle E, handle e, const std::vector<handle>& A,
+                     const std::vector<handle>& b, handle G0, handle lo, handle hi, double tol,
                      int rounds) {
   Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
-  WorkingSet ws = guessed(matrix_of(G0), x0, at_tol, lo.data(), hi.data());
+  WorkingSet ws = guessed(matrix_of(G0, "G0"), vector_of(x0, "x0"), at_tol, vector_of(lo, "lo"),
+                          vector_of(hi, "hi"));
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
 // certify_at on a solver's stack (see hierarchy_of_stack): three arrays to pass instead of a
 // dozen.
-Certified certify_at_stack(const Vector1D& x0, double at_tol, const Matrix2D& products,
-                           const Vector1D& rhs, const Matrix2D& limits, std::int64_t n_eq,
-                           const std::vector<std::int64_t>& spans, double tol, int rounds) {
+Certified certify_at_stack(handle x0, double at_tol, handle products, handle rhs, handle limits,
+                           std::int64_t n_eq, const std::vector<std::int64_t>& spans, double tol,
+                           int rounds) {
   Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
-  const Index n_rows = static_cast<Index>(rhs.shape(0));
-  const Index total = static_cast<Index>(products.shape(0));
-  const Index n = static_cast<Index>(products.shape(1));
-  if (static_cast<Index>(x0.shape(0)) != n)
-    throw nb::value_error("certify_at_stack: x0 does not match the stack");
-  const Mat G0 = Eigen::Map<const RowMajor>(products.data(), total, n).bottomRows(total - n_rows);
-  const double* lo = limits.data();
-  WorkingSet ws = guessed(G0, x0, at_tol, lo, lo + (total - n_rows));
+  const auto P = nv::matrix(products, -1, -1, "products");
+  const Index m = P.rows() - nv::vector(rhs, -1, "rhs").size();
+  const auto L = nv::matrix(limits, 2, m, "limits");
+  WorkingSet ws = guessed(P.bottomRows(m), vector_of(x0, "x0"), at_tol, L.row(0).transpose(),
+                          L.row(1).transpose());
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
 // One byte per row: bit 0 set at its lower limit (v <= lo + tol (1 + |v|)), bit 1 at its upper
 // one (v >= hi − tol (1 + |v|)), bit 2 when a row at a limit lies beyond one (v < lo or v > hi).
-nb::bytes sides(const Vector1D& v, const Vector1D& lo, const Vector1D& hi, double tol) {
-  const size_t m = v.shape(0);
-  if (lo.shape(0) != m || hi.shape(0) != m)
-    throw nb::value_error("sides: v, lo and hi must have the same length");
-  std::string out(m, '\0');
-  const double* pv = v.data();
-  const double* pl = lo.data();
-  const double* ph = hi.data();
-  for (size_t i = 0; i < m; ++i) {
-    const double vi = pv[i];
+nb::bytes sides(handle v_, handle lo_, handle hi_, double tol) {
+  const auto v = nv::vector(v_, -1, "v");
+  const Index m = v.size();
+  const auto lo = nv::vector(lo_, m, "lo");
+  const auto hi = nv::vector(hi_, m, "hi");
+  std::string out(static_cast<size_t>(m), '\0');
+  for (Index i = 0; i < m; ++i) {
+    const double vi = v[i], li = lo[i], hi_i = hi[i];
     const double band = tol * (1.0 + std::abs(vi));
-    const bool at_lo = vi <= pl[i] + band, at_hi = vi >= ph[i] - band;
-    const bool beyond = (at_lo || at_hi) && (vi < pl[i] || vi > ph[i]);
-    out[i] = static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
+    const bool at_lo = vi <= li + band, at_hi = vi >= hi_i - band;
+    const bool beyond = (at_lo || at_hi) && (vi < li || vi > hi_i);
+    out[static_cast<size_t>(i)] =
+        static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
   }
-  return nb::bytes(out.data(), m);
+  return nb::bytes(out.data(), out.size());
 }
 
 }  // namespace
 
 NB_MODULE(_certificate, m) {
+  nv::import_numpy();
   m.doc() = "The working-set certificate of a strict hierarchy (see hqp_hybrid.qp.active_set).";
   m.def("certify", &certify, nb::arg("E"), nb::arg("e"), nb::arg("A"), nb::arg("b"),
         nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("rows"), nb::arg("upper"),
@@ -469,9 +458,7 @@ NB_MODULE(_certificate, m) {
         "(1 + |v|)), 4 beyond a limit it is at.");
   m.def(
       "nnls_residual",
-      [](const Matrix2D& B, const Vector1D& c) {
-        return nnls_residual(matrix_of(B), vector_of(c));
-      },
+      [](handle B, handle c) { return nnls_residual(matrix_of(B, "B"), vector_of(c, "c")); },
       nb::arg("B"), nb::arg("c"),
       "min ‖B λ − c‖ over λ ≥ 0 (Lawson–Hanson).");
 }

@@ -1,7 +1,8 @@
 // The arithmetic of one control tick, compiled: hqp_hybrid._kernels.
 //
 // One call each for the state's products (M's Cholesky factor, the tool twist), the references
-// (errors, a_p, f*, the posture reference), each law and the wrench low-pass, instead of some
+// (errors, a_p, f*, the posture reference), each law, the wrench low-pass, the joint limits'
+// q̈ bounds and the torque-margin push, instead of some
 // forty numpy operations on vectors of 3 to 7 entries, whose call overhead is most of their
 // cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
 //
@@ -288,6 +289,61 @@ nb::tuple joint_bounds(handle q_, handle v_, handle v_max_, handle q_min_, handl
   return nb::make_tuple(lo_obj, hi_obj, lo_mask, hi_mask);
 }
 
+// The torque-margin push −k_m ∇U(q), ∇U = (∂g/∂q)ᵀ (max(0, u − ρ) sign(g) / τ_max) with
+// uᵢ = |gᵢ| / τ_max,i (see hqp_hybrid.margin).
+nb::object margin_push(handle g_, handle dg_, handle limits_, double threshold, double gain) {
+  const auto g = nv::vector(g_, -1, "g");
+  const Index n = g.size();
+  const auto dg = nv::matrix(dg_, n, n, "dg");
+  const auto limits = nv::vector(limits_, n, "limits");
+  Vec w(n);
+  for (Index i = 0; i < n; ++i) {
+    const double excess = std::abs(g[i]) / limits[i] - threshold;
+    const double sign = (g[i] > 0.0) - (g[i] < 0.0);
+    w[i] = excess > 0.0 ? excess * sign / limits[i] : 0.0;
+  }
+  auto [out, push] = nv::new_vector(n);
+  push.noalias() = -gain * (dg.transpose() * w);
+  return out;
+}
+
+// M⁻¹ X through the upper Cholesky factor U of M = Uᵀ U when there is one, else by LU of M.
+template <class Chol, class Matrix>
+Mat solve_M(const std::optional<Chol>& chol, const Matrix& M, Mat X) {
+  if (chol) {
+    chol->template triangularView<Eigen::Upper>().transpose().solveInPlace(X);
+    chol->template triangularView<Eigen::Upper>().solveInPlace(X);
+    return X;
+  }
+  return Eigen::PartialPivLU<Mat>(Mat(M)).solve(X);
+}
+
+// (q̈, f) that τ produces against the model's rigid surface (QP-D, hqp_hybrid.formulation.qp_d):
+// f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν), q̈ = M⁻¹ (τ − τ_b + Jᵀν f); in free mode
+// (ν None) f = 0.
+nb::tuple response(handle J_, handle M_, handle M_chol_, handle dJv_, handle tau_b_, handle nu_,
+                   handle tau_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index m = J.rows(), n = J.cols();
+  const auto M = nv::matrix(M_, n, n, "M");
+  const auto chol = nv::optional_matrix(M_chol_, n, n, "M_chol");
+  const auto nu = nv::optional_vector(nu_, m, "nu");
+  const Vec rhs = nv::vector(tau_, n, "tau") - nv::vector(tau_b_, n, "tau_b");
+  auto [qdd_obj, qdd] = nv::new_vector(n);
+  if (!nu) {
+    qdd = solve_M(chol, M, rhs);
+    return nb::make_tuple(qdd_obj, 0.0);
+  }
+  Mat X(n, 2);
+  X.col(0) = J.transpose() * *nu;
+  X.col(1) = rhs;
+  const Mat Mi = solve_M(chol, M, X);  // (M⁻¹ Jᵀν, M⁻¹ (τ − τ_b))
+  const double f =
+      -(nu->dot(nv::vector(dJv_, m, "dJv")) + Mi.col(0).dot(rhs)) / X.col(0).dot(Mi.col(0));
+  qdd = Mi.col(1) + Mi.col(0) * f;
+  return nb::make_tuple(qdd_obj, f);
+}
+
 }  // namespace
 
 NB_MODULE(_kernels, mod) {
@@ -300,6 +356,11 @@ NB_MODULE(_kernels, mod) {
   mod.def("joint_bounds", &joint_bounds, nb::arg("q"), nb::arg("v"), nb::arg("v_max"),
           nb::arg("q_min"), nb::arg("q_max"), nb::arg("dt"), nb::arg("H"), nb::arg("H2"),
           "(lo, hi, lo_mask, hi_mask): the joint limits' q̈ bounds and which use position.");
+  mod.def("response", &response, nb::arg("J"), nb::arg("M"), nb::arg("M_chol").none(),
+          nb::arg("dJv"), nb::arg("tau_b"), nb::arg("nu").none(), nb::arg("tau"),
+          "(q̈, f) that τ produces against the rigid surface of QP-D's model.");
+  mod.def("margin_push", &margin_push, nb::arg("g"), nb::arg("dg"), nb::arg("limits"),
+          nb::arg("threshold"), nb::arg("gain"), "The torque-margin push −k_m ∇U(q).");
   mod.def("sos_reset", &sos_reset, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
           "The cascade's delay lines at the steady state of sample x.");
   mod.def("reference", &reference, nb::arg("position"), nb::arg("rotation"), nb::arg("twist"),

@@ -16,6 +16,7 @@
 
 #include <optional>
 #include <string>
+#include <utility>
 
 namespace numpy_views {
 
@@ -86,6 +87,29 @@ inline std::optional<MatrixView> optional_matrix(nb::handle obj, Index rows, Ind
                                                  const char* name) {
   if (obj.is_none()) return std::nullopt;
   return matrix(obj, rows, cols, name);
+}
+
+// The entries of a 1-D array of numpy type `type` (C type T, e.g. NPY_INT64 and std::int64_t,
+// NPY_BOOL and bool), contiguous; TypeError naming `name` otherwise.
+template <class T>
+std::pair<const T*, Index> typed_vector(nb::handle obj, int type, const char* name) {
+  PyObject* o = obj.ptr();
+  if (!PyArray_Check(o)) throw nb::type_error((std::string(name) + " must be an array").c_str());
+  PyArrayObject* a = reinterpret_cast<PyArrayObject*>(o);
+  if (PyArray_TYPE(a) != type || PyArray_NDIM(a) != 1 || !PyArray_IS_C_CONTIGUOUS(a) ||
+      !PyArray_ISALIGNED(a) || PyArray_ITEMSIZE(a) != static_cast<npy_intp>(sizeof(T)))
+    throw nb::type_error(
+        (std::string(name) + " must be a contiguous 1-D array of the expected dtype").c_str());
+  return {static_cast<const T*>(PyArray_DATA(a)), static_cast<Index>(PyArray_DIMS(a)[0])};
+}
+
+// A new 1-D array of `n` entries of numpy type `type` (C type T), and its data.
+template <class T>
+std::pair<nb::object, T*> new_typed_vector(Index n, int type) {
+  npy_intp dims[1] = {static_cast<npy_intp>(n)};
+  PyObject* out = PyArray_SimpleNew(1, dims, type);
+  if (out == nullptr) throw nb::python_error();
+  return {nb::steal(out), static_cast<T*>(PyArray_DATA(reinterpret_cast<PyArrayObject*>(out)))};
 }
 
 // A new C-contiguous float64 array of `n` entries, and a writable view of it.

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from hqp_hybrid import _validate
+from hqp_hybrid import _kernels, _validate
 from hqp_hybrid.robot import Robot
 
 
@@ -51,7 +51,6 @@ class TorqueMargin:
         self.value = gravity_margin(g, limits)
         if self.gain == 0.0 or 1.0 - self.value <= self.threshold:  # no uᵢ above ρ
             return None
-        excess = np.abs(g) / limits - self.threshold
-        weights = np.where(excess > 0.0, excess, 0.0) * np.sign(g) / limits
         dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
-        return -self.gain * (dg.T @ weights)
+        # −k_m (∂g/∂q)ᵀ (max(0, u − ρ) sign(g) / τ_max), in one compiled call (cpp/kernels.cpp)
+        return _kernels.margin_push(g, dg, limits, self.threshold, self.gain)

@@ -160,3 +160,41 @@ def test_joint_limits_sides_match_their_definition(robots):
         seen_beyond += int(beyond.any())
         seen_position += int(use_lo.any() or use_hi.any())
     assert seen_beyond > 10 and seen_position > 10  # both cases were exercised
+
+
+def test_qp_d_response_is_the_rigid_contact_dynamics(robots):
+    """QP-D's (q̈, f) of a torque: with the force f along ν at the tool, pinocchio's ABA gives
+    that q̈, and the tool's acceleration along ν vanishes (the rigid surface); in free mode f = 0
+    and q̈ is ABA's own; without M's Cholesky factor the same numbers."""
+    from hqp_hybrid.formulation.qp_d import _response
+    from hqp_hybrid.state import RobotState
+
+    panda = robots["panda"]
+    model, data = panda.model, panda.model.createData()
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    states = StateComputer(panda, 6)
+    rng = np.random.default_rng(31)
+    for _ in range(20):
+        q = panda.q_home + rng.uniform(-0.3, 0.3, panda.nq)
+        v = rng.normal(scale=0.3, size=panda.nv)
+        st = states.compute(q, v)
+        nu = np.zeros(6)
+        nu[:3] = rng.normal(size=3)
+        nu[:3] /= np.linalg.norm(nu[:3])
+        tau_b = st.h + rng.normal(scale=0.5, size=panda.nv)  # h minus a compensation
+        tau = rng.normal(scale=5.0, size=panda.nv)
+        qdd, f = _response(st, tau_b, nu, tau)
+        # M q̈ + τ_b = τ + Jᵀ ν f: ABA with the extra torque τ − τ_b + h and the force as Jᵀ ν f
+        tau_net = tau - tau_b + st.h + st.J.T @ nu * f
+        want = pin.aba(model, data, q, v, tau_net)
+        assert np.allclose(qdd, want, rtol=1e-9, atol=1e-9)
+        pin.forwardKinematics(model, data, q, v, qdd)
+        acc = pin.getFrameClassicalAcceleration(model, data, panda.tool_frame_id, lwa).vector
+        assert abs(float(nu @ acc)) < 1e-8 * (1 + np.abs(acc).max())
+        qdd_free, f_free = _response(st, tau_b, None, tau)
+        assert f_free == 0.0
+        assert np.allclose(qdd_free, pin.aba(model, data, q, v, tau - tau_b + st.h), atol=1e-9)
+        plain = RobotState(st.q, st.v, st.M, None, st.h, st.J, st.dJv, st.position,
+                           st.rotation, st.twist)  # fmt: skip
+        qdd2, f2 = _response(plain, tau_b, nu, tau)
+        assert np.allclose(qdd2, qdd, rtol=1e-9, atol=1e-9) and abs(f2 - f) < 1e-9 * (1 + abs(f))

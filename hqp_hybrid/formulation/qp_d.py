@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.formulation.base import (
     SCALE_BACKOFF,
@@ -211,11 +212,6 @@ def _response(
 ) -> tuple[np.ndarray, float]:
     """(q̈, f) that ``tau`` produces against the rigid surface of the model (f = 0 in free
     mode, ``nu`` None): f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν), M⁻¹ applied
-    through its Cholesky factor."""
-    rhs = tau - tau_b
-    if nu is None:
-        return state.solve_M(rhs), 0.0
-    j_nu = state.J.T @ nu
-    Mi_j, Mi_rhs = state.solve_M(np.column_stack((j_nu, rhs))).T
-    f = -(float(nu @ state.dJv) + float(Mi_j @ rhs)) / float(j_nu @ Mi_j)
-    return Mi_rhs + Mi_j * f, f
+    through its Cholesky factor (LU of M without one), in one compiled call
+    (``cpp/kernels.cpp``)."""
+    return _kernels.response(state.J, state.M, state.M_chol, state.dJv, tau_b, nu, tau)
