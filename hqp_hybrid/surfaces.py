@@ -95,6 +95,12 @@ class Plane(Surface):
         self.unit_normal = _unit(normal, "normal")
 
     def phi(self, x: np.ndarray) -> float:
+        # ν·x − ν·p in plain floats for a point (three products: numpy's per-call cost would
+        # be most of it); the same expression through numpy for anything else
+        if type(x) is np.ndarray and x.shape == (3,):
+            (nx, ny, nz), (px, py, pz) = self.unit_normal.tolist(), self.point.tolist()
+            x0, x1, x2 = x.tolist()
+            return nx * (x0 - px) + ny * (x1 - py) + nz * (x2 - pz)
         return float(self.unit_normal @ (np.asarray(x, dtype=float) - self.point))
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
