@@ -1,10 +1,9 @@
 // The arithmetic of one control tick, compiled: hqp_hybrid._kernels.
 //
 // One call each for the state's products (M's Cholesky factor, the tool twist), the references
-// (errors, a_p, f*, the posture reference), each law, the wrench low-pass, the joint limits'
-// q̈ bounds and the torque-margin push, instead of some
-// forty numpy operations on vectors of 3 to 7 entries, whose call overhead is most of their
-// cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
+// (errors, a_p, f*, the posture reference), each law, the wrench low-pass, the joint limits' q̈
+// bounds, QP-D's q̈(τ) and the torque-margin push, instead of some forty numpy operations on
+// vectors of 3 to 7 entries, whose call overhead is most of their cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
 //
 //   e = (x_d − x, log(R_d Rᵀ)),  ė = (v_d, ω_d) − J q̇,  w_p = K_p e + K_d ė,  a_p = w_p + (a_d, 0)
 //   ν padded to m, S_p = I − ν νᵀ, f* = f_d + k_f (f_d − f_n) + d_n ν·ẋ + I_f   (free: ν = 0,
@@ -124,6 +123,17 @@ nb::tuple reference(handle position, handle rotation, handle twist, handle q, ha
                         comp_obj);
 }
 
+// M⁻¹ X through the upper Cholesky factor U of M = Uᵀ U when there is one, else by LU of M.
+template <class Chol, class Matrix>
+Mat solve_M(const std::optional<Chol>& chol, const Matrix& M, Mat X) {
+  if (chol) {
+    chol->template triangularView<Eigen::Upper>().transpose().solveInPlace(X);
+    chol->template triangularView<Eigen::Upper>().solveInPlace(X);
+    return X;
+  }
+  return Eigen::PartialPivLU<Mat>(Mat(M)).solve(X);
+}
+
 nb::object law_k(handle J_, handle h_, handle S_p_, handle w_p_, double f_star, handle nu_,
                  handle compensation_, handle posture_) {
   const auto J = nv::matrix(J_, -1, -1, "J");
@@ -147,15 +157,7 @@ nb::object law_d(handle J_, handle M_, handle M_chol_, handle h_, handle dJv_, h
   const auto M = nv::matrix(M_, n, n, "M");
   const auto chol = nv::optional_matrix(M_chol_, n, n, "M_chol");
   const auto posture = nv::vector(posture_, n, "posture");
-  Mat X = J.transpose();  // → M⁻¹ Jᵀ
-  if (chol) {             // M = Uᵀ U, U upper triangular
-    const Mat U = chol->triangularView<Eigen::Upper>();
-    U.triangularView<Eigen::Upper>().transpose().solveInPlace(X);
-    U.triangularView<Eigen::Upper>().solveInPlace(X);
-  } else {
-    X = spd_solve(M, X);
-  }
-  const Mat lam_inv = J * X;
+  const Mat lam_inv = J * solve_M(chol, M, Mat(J.transpose()));  // J M⁻¹ Jᵀ
   const Vec r = nv::matrix(S_p_, m, m, "S_p") * nv::vector(a_p_, m, "a_p") -
                 nv::vector(dJv_, m, "dJv") - J * posture;
   Vec F = spd_solve(lam_inv, r);
@@ -305,17 +307,6 @@ nb::object margin_push(handle g_, handle dg_, handle limits_, double threshold, 
   auto [out, push] = nv::new_vector(n);
   push.noalias() = -gain * (dg.transpose() * w);
   return out;
-}
-
-// M⁻¹ X through the upper Cholesky factor U of M = Uᵀ U when there is one, else by LU of M.
-template <class Chol, class Matrix>
-Mat solve_M(const std::optional<Chol>& chol, const Matrix& M, Mat X) {
-  if (chol) {
-    chol->template triangularView<Eigen::Upper>().transpose().solveInPlace(X);
-    chol->template triangularView<Eigen::Upper>().solveInPlace(X);
-    return X;
-  }
-  return Eigen::PartialPivLU<Mat>(Mat(M)).solve(X);
 }
 
 // (q̈, f) that τ produces against the model's rigid surface (QP-D, hqp_hybrid.formulation.qp_d):
