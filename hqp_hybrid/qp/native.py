@@ -29,7 +29,7 @@ hard rows are met only to DAQP's 1e-8 on scaled rows.
 
 DAQP's point is therefore used only for what it is reliable about, its working set: the rows
 at a limit there (within :data:`AT_LIMIT`). The solver then solves the hierarchy exactly on
-that set and certifies it (:func:`~hqp_hybrid.qp.active_set.certified_at`), or runs the
+that set and certifies it (:func:`~hqp_hybrid.qp.active_set.certified_at_stack`), or runs the
 cascade.
 Over those 12 067 problems the certified point matched the cascade to 2e-7 relative (the
 backoff band's edge is placed from DAQP's point), and 91.8 % of DAQP's working sets were

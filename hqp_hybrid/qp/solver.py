@@ -25,9 +25,7 @@ from hqp_hybrid.errors import InvalidArgument
 from hqp_hybrid.qp import _certificate
 from hqp_hybrid.qp.active_set import (
     WorkingSet,
-    certified_at,
     certified_at_stack,
-    certified_solution,
     certified_stack,
     working_set,
 )
@@ -187,7 +185,7 @@ class HierarchicalSolver:
                 self._hit_rate >= 0.5 or self._since_probe >= _PROBE
             ):
                 self._since_probe = 0
-                found = self._certified(checked, problem, hard, ws, band)
+                found = self._certified(hard, ws, band)
                 self._hit_rate += _RATE_GAIN * (float(found is not None) - self._hit_rate)
                 if found is not None:
                     x, x_band = found
@@ -215,7 +213,7 @@ class HierarchicalSolver:
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if native is not None:
-            x, iterations = self._native_certified(checked, hard, band)
+            x, iterations = self._native_certified(hard, band)
             if x is not None:
                 return self._finish(x, "solved", checked, problem, hard, n_levels, iterations)
             if band is not None:  # (the cascade opens the band itself)
@@ -288,12 +286,7 @@ class HierarchicalSolver:
         return self._finish(x, status, checked, problem, hard, solved, iterations, x_band=x_band)
 
     def _certified(
-        self,
-        checked: Checked,
-        problem: Problem,
-        hard: HardRows,
-        ws: WorkingSet,
-        band: Band | None,
+        self, hard: HardRows, ws: WorkingSet, band: Band | None
     ) -> tuple[FloatArray, FloatArray | None] | None:
         """The optimum from the last optimum's working set, certified (see
         :mod:`hqp_hybrid.qp.active_set`), and the banded level's optimum if its band opened.
@@ -303,31 +296,22 @@ class HierarchicalSolver:
         its variable's bound (the levels above keep their optima: x* lies in the band), which
         is certified again from the working set of the last banded optimum."""
         tol = self.settings.certify_tol
-        stacked = checked.A is self._stack.A  # (the validated data, in the stack)
         guess = ws if band is None else self._band_set or ws
-        if stacked:
-            first = certified_stack(self._stack, guess, tol, self._spans) if self._spans else None
-        else:
-            first = certified_solution(checked, hard, guess, tol)
+        first = certified_stack(self._stack, guess, tol, self._spans) if self._spans else None
         if first is None or band is None:
             return None if first is None else (first[0], None)
         x_star, k = first[0], band.k
         lower = float(hard.lo0[band.row])
         if not band.open(x_star, hard):
             return x_star, None
-        if stacked:
-            spans = self._spans_without[k]
-            second = certified_stack(self._stack, ws, tol, spans) if spans else None
-        else:
-            second = certified_solution(_without_level(checked, k), hard, ws, tol)
+        spans = self._spans_without[k]
+        second = certified_stack(self._stack, ws, tol, spans) if spans else None
         if second is None:
             hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
         return second[0], x_star
 
-    def _native_certified(
-        self, checked: Checked, hard: HardRows, band: Band | None
-    ) -> tuple[FloatArray | None, int]:
+    def _native_certified(self, hard: HardRows, band: Band | None) -> tuple[FloatArray | None, int]:
         """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
         DAQP fails or its working set is not certified.
 
@@ -352,15 +336,10 @@ class HierarchicalSolver:
             if x is None:
                 return None, iterations
             k_band = band.k
-        if checked.A is self._stack.A:  # (the validated data, in the stack)
-            spans = self._spans if k_band is None else self._spans_without[k_band]
-            if not spans:  # (no level: nothing to certify, as certified_at)
-                return None, iterations
-            found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
-        else:
-            if k_band is not None:
-                checked = _without_level(checked, k_band)
-            found = certified_at(checked, hard, x, AT_LIMIT, tol)
+        spans = self._spans if k_band is None else self._spans_without[k_band]
+        if not spans:  # (no level: nothing to certify)
+            return None, iterations
+        found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
         return (None if found is None else found[0]), iterations
 
     def _finish(
@@ -471,15 +450,6 @@ class HierarchicalSolver:
             start = stack.starts[k]
             out[k] = math.hypot(*r[start : start + self.level_rows[k]])
         return tuple(out)
-
-
-def _without_level(checked: Checked, k: int) -> Checked:
-    """``checked`` without its level k (a band that opened: the levels below move within it)."""
-    return checked._replace(
-        A=checked.A[:k] + checked.A[k + 1 :],
-        b=checked.b[:k] + checked.b[k + 1 :],
-        weights=checked.weights[:k] + checked.weights[k + 1 :],
-    )
 
 
 def _flat(spans: list[tuple[int, int]]) -> list[int]:
