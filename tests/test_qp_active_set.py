@@ -14,11 +14,34 @@ from conftest import assert_same_command, binding_controller, binding_tick
 import hqp_hybrid as hh
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
 from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
-from hqp_hybrid.qp.guards import HardRows, at_limits, validate
+from hqp_hybrid.qp.guards import HardRows, _append_names, validate
 
 N = 8
 DIMS = (1, 3, N)  # a force-like row, a motion-like level, a full-rank posture-like level
 P = 4
+
+
+# ---------------------------------------------------------------- references for the side test
+def at_limits(x: np.ndarray, hard: HardRows, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the rows of G0 at their lower and at their upper limit at x:
+    |G0_i x − limit| ≤ tol · (1 + |G0_i x|), in numpy (the solver's test is compiled)."""
+    v = np.dot(hard.G0, x)
+    band = (np.abs(v) + 1.0) * tol
+    return v <= hard.lo0 + band, v >= hard.hi0 - band
+
+
+def names_within(v, hard: HardRows, tol: float, names) -> tuple[str, ...] | None:
+    """The names of the sides at a limit at the row values v = G0 x, or None when a row at a
+    limit lies beyond it, in plain floats (the solver's test is compiled)."""
+    out: list[str] = []
+    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), names, strict=True)
+    for vi, lo, hi, name in values:
+        band = tol * (1.0 + abs(vi))
+        if vi <= lo + band or vi >= hi - band:
+            if vi < lo or vi > hi:
+                return None
+            _append_names(out, name, vi <= lo + band, vi >= hi - band)
+    return tuple(out)
 
 
 def trajectory_problem(rng: np.random.Generator, t: int, base) -> Problem:
@@ -322,13 +345,12 @@ def test_active_names_follow_each_ticks_sides_and_names(native):
 
 
 def test_compiled_sides_match_the_guards_tests():
-    """``_certificate.sides`` against the guards' own tests on the same row values: the masks of
-    :func:`~hqp_hybrid.qp.guards.at_limits` (bits 1 and 2) and, for the rows at a limit, whether
-    one lies beyond it, where :func:`~hqp_hybrid.qp.guards.names_within` gives up (bit 4); on
+    """``_certificate.sides`` against the side tests written out here on the same row values:
+    the masks of :func:`at_limits` (bits 1 and 2) and, for the rows at a limit, whether one
+    lies beyond it, where :func:`names_within` gives up (bit 4); on
     values placed exactly on the tolerance band's edges and one ulp either side of them, on
     infinite limits and on NaN values."""
     from hqp_hybrid.qp import _certificate
-    from hqp_hybrid.qp.guards import names_within
 
     rng = np.random.default_rng(11)
     tol = 1e-9
@@ -361,7 +383,7 @@ def test_compiled_sides_match_the_guards_tests():
         np.testing.assert_array_equal(flags & 2 > 0, at_hi)
         np.testing.assert_array_equal(flags & 4 > 0, beyond)
         finite = np.isfinite(v)
-        if finite.all():  # the guards' own functions (G0 = I: the row values are x)
+        if finite.all():  # the reference functions above (G0 = I: the row values are x)
             hard = HardRows(np.eye(m), np.vstack([lo, hi]), np.ones(m))
             g_lo, g_hi = at_limits(v, hard, tol)
             np.testing.assert_array_equal(flags & 1 > 0, g_lo)

@@ -55,8 +55,8 @@ class WorkingSet(NamedTuple):
 
 
 def working_set(at_lo: np.ndarray, at_hi: np.ndarray) -> WorkingSet | None:
-    """The rows at a limit (masks from :func:`~hqp_hybrid.qp.guards.at_limits`); None when
-    there is none. A row at both limits (l = u) is held at its upper one."""
+    """The rows at a limit (masks of the rows at their lower and at their upper limit); None
+    when there is none. A row at both limits (l = u) is held at its upper one."""
     rows = np.flatnonzero(at_lo | at_hi)
     if not rows.size:
         return None

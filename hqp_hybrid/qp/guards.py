@@ -77,40 +77,9 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
     return float((np.abs(E @ x - e) / scale).max())
 
 
-def at_limits(x: FloatArray, hard: HardRows, tol: float) -> tuple[FloatArray, FloatArray]:
-    """Masks of the rows of G0 at their lower and at their upper limit at x:
-    |G0_i x − limit| ≤ tol · (1 + |G0_i x|)."""
-    v = np.dot(hard.G0, x)
-    band = np.abs(v)
-    band += 1.0
-    band *= tol
-    return v <= hard.lo0 + band, v >= hard.hi0 - band
-
-
-def names_within(
-    v: FloatArray, hard: HardRows, tol: float, names: Sequence[RowName]
-) -> tuple[str, ...] | None:
-    """:func:`row_names` of the rows at a limit at the row values v = G0 x (the test of
-    :func:`at_limits`), or None when some row leaves its limits, exactly (no tolerance: a
-    point beyond a limit by rounding is out).
-
-    A row beyond a limit is within ``tol`` of it on that side too, so only the rows at a
-    limit are compared exactly. One pass over plain floats (a few dozen rows: cheaper than
-    the array operations, and the same IEEE arithmetic).
-    """
-    out: list[str] = []
-    values = zip(v.tolist(), hard.lo0.tolist(), hard.hi0.tolist(), names, strict=True)
-    for vi, lo, hi, name in values:
-        band = tol * (1.0 + abs(vi))
-        if vi <= lo + band or vi >= hi - band:  # (most rows are far from both limits)
-            if vi < lo or vi > hi:
-                return None
-            _append_names(out, name, vi <= lo + band, vi >= hi - band)
-    return tuple(out)
-
-
 def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
-    """The names of the sides in the masks (from :func:`at_limits`).
+    """The names of the sides in the masks: at the lower, at the upper limit (the solver's
+    compiled test, ``_certificate.sides``).
 
     A :data:`hqp_hybrid.qp.problem.RowName` pair ``(lower, upper)`` reports the side that binds;
     a plain name is reported once whichever side binds. An empty name is never reported (a side

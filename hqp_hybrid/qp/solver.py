@@ -372,9 +372,10 @@ class HierarchicalSolver:
         self, v: FloatArray, hard: HardRows, names: tuple[RowName, ...]
     ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
         """At the row values v = G0 x: the names of the sides at a limit, their working set
-        (None: no row) and whether a row at a limit lies beyond it, exactly (the tests of
-        :func:`~hqp_hybrid.qp.guards.at_limits` and :func:`~hqp_hybrid.qp.guards.names_within`,
-        compiled: ``_certificate.sides``); made once per pattern of sides and names."""
+        (None: no row) and whether a row at a limit lies beyond it, exactly: a row is at its
+        lower limit where v_i ≤ lo_i + tol (1 + |v_i|), at its upper one where
+        v_i ≥ hi_i − tol (1 + |v_i|) (compiled: ``_certificate.sides``); made once per pattern
+        of sides and names."""
         code = _certificate.sides(v, hard.lo0, hard.hi0, self.settings.active_tol)
         if names is not self._at_names:
             self._at_names = names
