@@ -81,12 +81,6 @@ class RobotState:
                 self._M_inv = X
         return self._M_inv
 
-    def solve_M(self, rhs: np.ndarray) -> np.ndarray:
-        """M⁻¹ rhs (rhs of shape (n,) or (n, k)) from the Cholesky factor, without forming M⁻¹."""
-        if self.M_chol is None:
-            return self.M_inv @ rhs
-        return lapack.dpotrs(self.M_chol, rhs)[0]
-
 
 _IDENTITY: dict[int, np.ndarray] = {}
 
