@@ -35,12 +35,11 @@ using nb::handle;
 namespace {
 
 // A⁻¹ b for a symmetric A expected positive definite: Cholesky, else LU.
-template <class A, class B>
-Mat spd_solve(const A& a, const B& b) {
-  const Mat dense = a;
-  Eigen::LLT<Mat> llt(dense);
+template <class B>
+Mat spd_solve(const Mat& a, const B& b) {
+  Eigen::LLT<Mat> llt(a);
   if (llt.info() == Eigen::Success) return llt.solve(b);
-  return Eigen::PartialPivLU<Mat>(dense).solve(b);
+  return Eigen::PartialPivLU<Mat>(a).solve(b);
 }
 
 // log of a rotation matrix: the rotation vector θ u (rad), through the unit quaternion (accurate
@@ -189,76 +188,65 @@ nb::tuple state_products(handle M_, handle J_, handle v_) {
   return nb::make_tuple(M_obj, U_obj, twist_obj);
 }
 
-// The delay lines of a section cascade: coef (k × 6: b0 b1 b2 a0 a1 a2 per section, a0 = 1),
-// state (k × 2 × c, C-contiguous, writable).
-struct Sections {
-  nv::MatrixView coef;
-  double* z;
-  Index k, c;
+// One second-order section's coefficients (a0 = 1).
+struct Section {
+  double b0, b1, b2, a1, a2;
 };
 
-Sections sections(handle coef_, handle state_) {
-  auto coef = nv::matrix(coef_, -1, 6, "coef");
+// Runs the sample x (a float, or a 1-D array of one entry per channel) through a cascade of
+// sections, channel by channel: coef (k × 6: b0 b1 b2 a0 a1 a2 per section), state (its delay
+// lines z₀, z₁: k × 2 × channels, C-contiguous, writable, updated in place), and
+// update(section, x, z₀, z₁) the section's output, given its input. Returns the last output.
+template <class F>
+nb::object through_sections(handle coef_, handle state_, handle x_, F&& update) {
+  const auto coef = nv::matrix(coef_, -1, 6, "coef");
   PyArrayObject* st = nv::float_array(state_, 3, "state");
   const Index k = coef.rows(), c = static_cast<Index>(PyArray_DIMS(st)[2]);
   if (static_cast<Index>(PyArray_DIMS(st)[0]) != k || PyArray_DIMS(st)[1] != 2 ||
       !PyArray_IS_C_CONTIGUOUS(st) || !PyArray_ISWRITEABLE(st))
     throw nb::value_error("state must be a writable C-contiguous sections x 2 x channels array");
-  return {coef, static_cast<double*>(PyArray_DATA(st)), k, c};
-}
-
-// The sample x as c values: a float (c = 1) or a 1-D array of c entries.
-template <class F>
-nb::object on_sample(const Sections& s, handle x_, F&& run) {
+  double* z = static_cast<double*>(PyArray_DATA(st));
+  const auto run = [&](double* y) {
+    for (Index j = 0; j < k; ++j) {
+      const Section sec{coef(j, 0), coef(j, 1), coef(j, 2), coef(j, 4), coef(j, 5)};
+      double* z0 = z + (2 * j) * c;
+      double* z1 = z0 + c;
+      for (Index i = 0; i < c; ++i) y[i] = update(sec, y[i], z0[i], z1[i]);
+    }
+  };
   if (PyFloat_Check(x_.ptr())) {
-    if (s.c != 1) throw nb::value_error("a float sample needs a one-channel state");
+    if (c != 1) throw nb::value_error("a float sample needs a one-channel state");
     double y = PyFloat_AS_DOUBLE(x_.ptr());
     run(&y);
     return nb::float_(y);
   }
-  auto [out, y] = nv::new_vector(s.c);
-  y = nv::vector(x_, s.c, "x");
+  auto [out, y] = nv::new_vector(c);
+  y = nv::vector(x_, c, "x");
   run(y.data());
   return out;
 }
 
 // One sample y of the cascade (direct form II transposed), the delay lines updated in place.
-nb::object sos_step(handle coef_, handle state_, handle x_) {
-  const Sections s = sections(coef_, state_);
-  return on_sample(s, x_, [&](double* y) {
-    for (Index j = 0; j < s.k; ++j) {
-      const double b0 = s.coef(j, 0), b1 = s.coef(j, 1), b2 = s.coef(j, 2);
-      const double a1 = s.coef(j, 4), a2 = s.coef(j, 5);
-      double* z0 = s.z + (2 * j) * s.c;
-      double* z1 = z0 + s.c;
-      for (Index i = 0; i < s.c; ++i) {
-        const double x = y[i], out = b0 * x + z0[i];
-        z0[i] = b1 * x - a1 * out + z1[i];
-        z1[i] = b2 * x - a2 * out;
-        y[i] = out;
-      }
-    }
-  });
+nb::object sos_step(handle coef, handle state, handle x) {
+  return through_sections(coef, state, x,
+                          [](const Section& s, double x_i, double& z0, double& z1) {
+                            const double y = s.b0 * x_i + z0;
+                            z0 = s.b1 * x_i - s.a1 * y + z1;
+                            z1 = s.b2 * x_i - s.a2 * y;
+                            return y;
+                          });
 }
 
 // The delay lines of the steady state at x (the output equals x while x stays); returns x.
-nb::object sos_reset(handle coef_, handle state_, handle x_) {
-  const Sections s = sections(coef_, state_);
-  return on_sample(s, x_, [&](double* x) {
-    for (Index j = 0; j < s.k; ++j) {
-      const double b0 = s.coef(j, 0), b1 = s.coef(j, 1), b2 = s.coef(j, 2);
-      const double a1 = s.coef(j, 4), a2 = s.coef(j, 5);
-      const double gain = (b0 + b1 + b2) / (1.0 + a1 + a2);  // the section's gain at 0 Hz
-      double* z0 = s.z + (2 * j) * s.c;
-      double* z1 = z0 + s.c;
-      for (Index i = 0; i < s.c; ++i) {
-        const double y = gain * x[i];
-        z1[i] = b2 * x[i] - a2 * y;
-        z0[i] = b1 * x[i] - a1 * y + z1[i];
-        x[i] = y;
-      }
-    }
-  });
+nb::object sos_reset(handle coef, handle state, handle x) {
+  return through_sections(coef, state, x,
+                          [](const Section& s, double x_i, double& z0, double& z1) {
+                            const double gain = (s.b0 + s.b1 + s.b2) / (1.0 + s.a1 + s.a2);
+                            const double y = gain * x_i;  // the section's output at 0 Hz
+                            z1 = s.b2 * x_i - s.a2 * y;
+                            z0 = s.b1 * x_i - s.a1 * y + z1;
+                            return y;
+                          });
 }
 
 // Joint position and velocity limits as q̈ bounds (see hqp_hybrid.limits.JointLimits), in
