@@ -157,7 +157,7 @@ class QPK(Formulation):
             np.subtract(self._eye, J.T @ W, out=N_K)  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
             np.dot(N_K, state.h + ref.posture, out=b["posture"])
         if self.qdd_limits:
-            offset = state.M_inv @ (state.h - J.T @ ref.F_c)  # q̈ = M⁻¹τ − offset
+            offset = _qdd_offset(state, ref)  # q̈ = M⁻¹τ − offset
             k = 1 if contact else 0
             C[k:, :n] = state.M_inv
             np.add(bounds.qdd_lo, offset, out=l[k:])
@@ -174,9 +174,8 @@ class QPK(Formulation):
         q̈_hi + o with o = M⁻¹ (h − Jᵀ F_c), the measured wrench's model of q̈."""
         if bounds.qdd_lo is None or bounds.qdd_hi is None:
             return True
-        M_inv = state.M_inv
-        offset = M_inv @ (state.h - state.J.T @ ref.F_c)
-        v = M_inv @ tau
+        offset = _qdd_offset(state, ref)
+        v = state.M_inv @ tau
         lo, hi = bounds.qdd_lo + offset, bounds.qdd_hi + offset
         return bool(np.isfinite(v).all() and within(v, lo, hi))
 
@@ -192,3 +191,8 @@ class QPK(Formulation):
         if not self.qdd_limits:
             return []
         return list(zip(bounds.qdd_lo_names, bounds.qdd_hi_names, strict=True))
+
+
+def _qdd_offset(state: RobotState, ref: Reference) -> np.ndarray:
+    """o = M⁻¹ (h − Jᵀ F_c) (rad/s²): q̈ = M⁻¹ τ − o, the measured wrench's model of q̈."""
+    return state.M_inv @ (state.h - state.J.T @ ref.F_c)
