@@ -1,5 +1,5 @@
-# The compiled parts of hqp_hybrid: the working-set certificate of the QP layer, and the
-# closed-form laws with their per-tick references.
+# The compiled parts of hqp_hybrid: the working-set certificate of the QP layer, its call of
+# DAQP's hierarchical mode, and the closed-form laws with their per-tick references.
 cmake_minimum_required(VERSION 3.18...3.31)
 project(hqp_hybrid LANGUAGES CXX)
 
@@ -44,3 +44,4 @@ endfunction()
 
 hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
 hqp_module(_kernels cpp/kernels.cpp hqp_hybrid)
+hqp_module(_native cpp/native.cpp hqp_hybrid/qp)

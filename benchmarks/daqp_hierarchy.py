@@ -7,8 +7,8 @@ of strict problems, how close its point is to the cascade's lexicographic optimu
 
 1. the levels' rows given as they are (DAQP scales each row to unit norm, which reweights a
    level's least squares);
-2. each level's residual made a variable (:mod:`hqp_hybrid.qp.native`), DAQP's default
-   tolerances;
+2. each level's rows turned into rows of one norm (:mod:`hqp_hybrid.qp.native`), DAQP's
+   default tolerances;
 3. the same with ``primal_tol`` and ``rho_soft`` at 1e-8 (the library's settings);
 4. the solver's default path: that point's working set, solved exactly and certified
    (:mod:`hqp_hybrid.qp.active_set`), or the cascade.
@@ -172,8 +172,8 @@ def compare(problems: list[Problem]) -> tuple[dict[str, dict], list[bool]]:
         t0 = time.perf_counter()
         variants["1. rows as given"] = (as_given(plain), time.perf_counter() - t0, ref_plain)
         for name, tolerances in (
-            ("2. residual variables, DAQP's tolerances", DEFAULT_TOLERANCES),
-            ("3. residual variables, 1e-8 (the library's)", {}),
+            ("2. rows of one norm, DAQP's tolerances", DEFAULT_TOLERANCES),
+            ("3. rows of one norm, 1e-8 (the library's)", {}),
         ):
             saved = dict(hierarchy.daqp_settings)
             hierarchy.daqp_settings.update(tolerances)

@@ -140,3 +140,189 @@ def test_native_needs_daqp():
     assert HierarchicalSolver(4, [1, 4], backend="proxqp")._native is None
     assert HierarchicalSolver(4, [1, 4])._native is not None
     assert HierarchicalSolver(4, [1, 4], priorities="weighted")._native is None
+
+
+# ---------------------------------------------------------------- the compiled fill and call
+
+
+def stacked(rng, n=6, n_eq=1, n_ineq=3, level_rows=(2, 5, 1)):
+    """A solver's Stack filled with a random problem (through the guard, as a solve fills it)."""
+    from hqp_hybrid.qp.guards import Stack, validate
+
+    scales = np.logspace(-3, 3, max(level_rows))
+    levels = [
+        Level(f"L{k}", rng.normal(size=(r, n)) * scales[:r, None], rng.normal(size=r))
+        for k, r in enumerate(level_rows)
+    ]
+    problem = Problem(
+        levels=levels,
+        E=rng.normal(size=(n_eq, n)),
+        e=rng.normal(size=n_eq),
+        C=rng.normal(size=(n_ineq, n)),
+        l=-np.abs(rng.normal(size=n_ineq)),
+        u=np.abs(rng.normal(size=n_ineq)),
+        lb=np.full(n, -2.0),
+        ub=np.full(n, 3.0),
+    )
+    stack = Stack(n, level_rows, n_eq, n_ineq)
+    checked = validate(problem, n, level_rows, n_eq, n_ineq, stack)
+    assert checked.bad is None
+    return problem, stack
+
+
+def test_fill_writes_each_level_as_rows_of_one_norm_with_the_same_least_squares():
+    """Each level's rows come out of one norm, and as an orthogonal turn of the level's own rows:
+    the same normal equations AᵀA, Aᵀb and ‖b‖ (so the same ‖A x − b‖ at every x); the hard rows,
+    bounds and the last level x = 0 are the problem's, in DAQP's order."""
+    from hqp_hybrid.qp.native import NativeHierarchy
+
+    rng = np.random.default_rng(11)
+    for level_rows in ((2, 5, 1), (1, 7), (4, 0, 3)):
+        problem, stack = stacked(rng, level_rows=level_rows)
+        native = NativeHierarchy(stack, 100)
+        native.solve()  # fills, then calls DAQP
+        n, k, p = 6, 1, 3
+        M, lo, hi = native.matrix, native.lower, native.upper
+        np.testing.assert_array_equal(M[:k], problem.E)
+        np.testing.assert_array_equal(M[k : k + p], problem.C)
+        np.testing.assert_array_equal(M[-n:], np.eye(n))
+        np.testing.assert_array_equal(lo[:n], problem.lb)
+        np.testing.assert_array_equal(hi[:n], problem.ub)
+        np.testing.assert_array_equal(lo[n : n + k], problem.e)
+        np.testing.assert_array_equal(hi[n : n + k], problem.e)
+        np.testing.assert_array_equal(lo[n + k : n + k + p], problem.l)
+        np.testing.assert_array_equal(hi[n + k : n + k + p], problem.u)
+        assert not lo[-n:].any() and not hi[-n:].any()
+        row = k + p
+        for level in problem.levels:
+            r = level.A.shape[0]
+            A, b = M[row : row + r], lo[n + row : n + row + r]
+            np.testing.assert_array_equal(b, hi[n + row : n + row + r])
+            if r:
+                norms = np.linalg.norm(A, axis=1)
+                np.testing.assert_allclose(norms, norms.mean(), rtol=1e-9)
+                scale = np.abs(level.A.T @ level.A).max()
+                np.testing.assert_allclose(A.T @ A, level.A.T @ level.A, atol=1e-12 * scale)
+                np.testing.assert_allclose(A.T @ b, level.A.T @ level.b, atol=1e-12 * scale)
+                np.testing.assert_allclose(np.linalg.norm(b), np.linalg.norm(level.b), rtol=1e-12)
+            row += r
+
+
+def test_fill_leaves_rows_of_one_norm_and_zero_rows_as_they_are():
+    from hqp_hybrid.qp import _native
+
+    n = 3
+    products = np.zeros((2 + 0 + n, n))  # a level of two zero rows, no hard rows but bounds
+    products[2:] = np.eye(n)
+    rhs = np.array([0.0, 0.0])
+    limits = np.vstack([np.full(n, -1.0), np.full(n, 1.0)])
+    matrix, bounds = np.zeros((2 + n, n)), np.zeros((2, n + 2 + n))
+    _native.fill(products, rhs, limits, 0, 0, [2], matrix, bounds)
+    assert not matrix[:2].any() and np.isfinite(bounds).all()
+    products[0], products[1] = [3.0, 4.0, 0.0], [0.0, 0.0, 5.0]  # already one norm
+    _native.fill(products, np.array([1.0, 2.0]), limits, 0, 0, [2], matrix, bounds)
+    np.testing.assert_array_equal(matrix[:2], products[:2])
+    np.testing.assert_array_equal(bounds[:, n : n + 2], [[1.0, 2.0], [1.0, 2.0]])
+
+
+def test_the_c_call_is_daqps_python_call():
+    """Through DAQP's C entry point or through daqp.solve, the same arrays give the same point,
+    exit and iterations; and DAQP's hierarchical mode gives the lexicographic optimum of a small
+    problem worked by hand: x₀ ≤ 0.2 hard, then x₀ + x₁ = 1, then least ‖x‖: (0.2, 0.8, 0, 0)."""
+    import daqp
+
+    from hqp_hybrid.qp import _native
+    from hqp_hybrid.qp.native import NativeHierarchy, c_entry_points
+
+    entry = c_entry_points(daqp)
+    assert entry is not None  # the pinned DAQP exports its C entry points
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        _, stack = stacked(rng)
+        native = NativeHierarchy(stack, 1000)
+        x_c, it_c = native.solve()
+        native.entry_points = None  # daqp.solve on the same arrays
+        x_py, it_py = native._call()
+        assert it_c == it_py
+        assert (x_c is None) == (x_py is None)
+        if x_c is not None:
+            np.testing.assert_array_equal(x_c, x_py)
+    # rows: x₀ (hard), x₀ + x₁ (level 1), x (last); no simple bound: the first 4 limits free
+    matrix = np.vstack([[1.0, 0, 0, 0], [1.0, 1, 0, 0], np.eye(4)])
+    inf = np.inf
+    bounds = np.array([[-inf] * 4 + [-inf, 1, 0, 0, 0, 0], [inf] * 4 + [0.2, 1, 0, 0, 0, 0]])
+    sense, breaks = np.zeros(10, np.int32), np.array([5, 6, 10], np.int32)
+    x, flag, _ = _native.quadprog(*entry, matrix, bounds, sense, breaks, 100, 0.0, 1e-8, 1e-8)
+    assert flag in (1, 2)
+    np.testing.assert_allclose(x, [0.2, 0.8, 0.0, 0.0], atol=1e-7)
+
+
+def test_the_compiled_calls_name_bad_arrays():
+    import daqp
+
+    from hqp_hybrid.qp import _native
+    from hqp_hybrid.qp.native import c_entry_points
+
+    n = 2
+    products, rhs = np.vstack([np.ones((1, n)), np.eye(n)]), np.ones(1)
+    limits = np.vstack([-np.ones(n), np.ones(n)])
+    with pytest.raises(ValueError, match="matrix"):
+        _native.fill(products, rhs, limits, 0, 0, [1], np.zeros((2, n)), np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="bounds"):
+        _native.fill(products, rhs, limits, 0, 0, [1], np.zeros((3, n)), np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="products"):
+        _native.fill(products, rhs, limits, 0, 0, [2], np.zeros((4, n)), np.zeros((2, 6)))
+    with pytest.raises(TypeError, match="matrix"):
+        _native.fill(
+            products, rhs, limits, 0, 0, [1], np.zeros((3, n), np.float32), np.zeros((2, 5))
+        )
+    entry = c_entry_points(daqp)
+    matrix, bounds = np.zeros((3, n)), np.zeros((2, 5))
+    with pytest.raises(ValueError, match="sense"):
+        _native.quadprog(
+            *entry,
+            matrix,
+            bounds,
+            np.zeros(4, np.int32),
+            np.array([3], np.int32),
+            10,
+            0.0,
+            1e-8,
+            1e-8,
+        )
+    with pytest.raises(TypeError, match="sense"):
+        _native.quadprog(
+            *entry, matrix, bounds, np.zeros(5), np.array([3], np.int32), 10, 0.0, 1e-8, 1e-8
+        )
+    with pytest.raises(ValueError, match="entry point"):
+        _native.quadprog(
+            0,
+            0,
+            matrix,
+            bounds,
+            np.zeros(5, np.int32),
+            np.array([3], np.int32),
+            10,
+            0.0,
+            1e-8,
+            1e-8,
+        )
+
+
+def test_another_daqp_version_goes_through_its_python_call(monkeypatch):
+    import daqp
+
+    import hqp_hybrid.qp.native as native_module
+
+    monkeypatch.setattr(native_module.importlib.metadata, "version", lambda name: "0.12.0")
+    assert native_module.c_entry_points(daqp) is None
+    rng = np.random.default_rng(2)
+    prob = binding_problem(rng)
+    solver = HierarchicalSolver(8, [3, 8], settings=SolverSettings(equality_first=False))
+    assert solver._native is not None and solver._native.entry_points is None
+    reference = HierarchicalSolver(8, [3, 8], settings=SolverSettings(native=False)).solve(prob)
+    calls = [0]
+    solver._native._daqp = type("Counted", (), {"solve": staticmethod(counted(daqp.solve, calls))})
+    res = solver.solve(prob)
+    assert calls[0] >= 1  # DAQP's Python call ran
+    assert res.ok and np.abs(res.x - reference.x).max() <= 1e-9

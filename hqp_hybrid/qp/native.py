@@ -1,9 +1,9 @@
 """A strict hierarchy in one call of DAQP's own hierarchical mode: a working set to certify.
 
-DAQP solves a prioritised list of constraint groups in one C call (``daqp.solve`` with H and
-f given as ``None`` and one break point per group): each group's rows are softened in turn and
-their slacks minimised, group after group, the groups above held. Two properties of that mode
-decide how a problem is written for it:
+DAQP solves a prioritised list of constraint groups in one C call (``daqp_quadprog`` with H
+and f null and one break point per group): each group's rows are softened in turn and their
+slacks minimised, group after group, the groups above held. Two properties of that mode decide
+how a problem is written for it:
 
 - DAQP scales every row to unit norm. For a hard row that changes nothing; for a level's rows
   it changes the objective (‖A x − b‖² becomes a sum weighted by 1/‖A_i‖²), which is not the
@@ -12,34 +12,42 @@ decide how a problem is written for it:
 - a group's slack is the product of its multiplier and ``rho_soft``, and each group's point is
   a least-distance one, so the slack is minimised only to a tolerance.
 
-So each level's residual is made a variable. With w = A x − b stacked over every level (m
-rows), the decision variable is (x, w) ∈ ℝᴺ⁺ᵐ and the groups are
+So each level's rows are first turned into rows of one norm: (U A_k, U b_k) for an orthogonal U
+found by Givens rotations (the Schur–Horn construction: at most r_k − 1 rotations). The level's
+least squares ‖U (A_k x − b_k)‖ = ‖A_k x − b_k‖ is unchanged, and DAQP's scaling divides every
+row by the same number, which leaves its minimiser as it is. The groups are then
 
-    hard:     E x = e,   l ≤ C x ≤ u,   lb ≤ x ≤ ub,   A_k x − w_k = b_k  (every level k)
-    level k:  w_k = 0                                    (unit rows: scaling is a no-op)
-    last:     x = 0                                      (the least-norm point among ties)
+    hard:     E x = e,   l ≤ C x ≤ u,   lb ≤ x ≤ ub
+    level k:  U A_k x = U b_k        (rows of one norm)
+    last:     x = 0                  (the least-norm point among ties)
 
-Minimising ‖w_k‖ with the levels above held is minimising ‖A_k x − b_k‖ with them held: the
-strict optimum, in one call of 30–80 µs here. It is not exact, though. With DAQP's default
-tolerances (1e-6) 99 of 12 067 problems captured in closed loop (Panda and xArm7, QP-D, 0.18–
-0.30× torque limits) ended lexicographically worse than the cascade, one 18 % away; with
-``primal_tol`` and ``rho_soft`` at 1e-8 none did (1.9e-6 relative at most), but on QP-K problems
-whose motion level is short the posture level still ended up to 10 % above its optimum, and the
-hard rows are met only to DAQP's 1e-8 on scaled rows.
+An earlier form made each level's residual a variable (w_k = A_k x − b_k as hard rows, w_k = 0
+as the level): the same optimum on N + Σ r_k unknowns, at 1.6–3× the time of this one.
 
-DAQP's point is therefore used only for what it is reliable about, its working set: the rows
-at a limit there (within :data:`AT_LIMIT`). The solver then solves the hierarchy exactly on
-that set and certifies it (:func:`~hqp_hybrid.qp.active_set.certified_at_stack`), or runs the
-cascade.
-Over those 12 067 problems the certified point matched the cascade to 2e-7 relative (the
-backoff band's edge is placed from DAQP's point), and 91.8 % of DAQP's working sets were
-certified at once (``benchmarks/daqp_hierarchy.py``).
+DAQP's point is not exact (its tolerances are 1e-8 here, on scaled rows), so it is used only
+for what it is reliable about, its working set: the rows at a limit there (within
+:data:`AT_LIMIT`). The solver then solves the hierarchy exactly on that set and certifies it
+(:func:`~hqp_hybrid.qp.active_set.certified_at_stack`), or runs the cascade
+(``benchmarks/daqp_hierarchy.py`` measures how close DAQP's point is and how often its working
+set is certified).
+
+The arrays are filled and DAQP is called in compiled code (``cpp/native.cpp``, the extension
+module ``hqp_hybrid.qp._native``): the fill through numpy's C API, the call through DAQP's own
+C entry point, whose address this module takes from the installed ``daqp`` extension with
+:mod:`ctypes` for the DAQP version whose structures it was written against. With another
+version the same arrays go through ``daqp.solve``, the same C function behind DAQP's Python
+wrapper (about 15 µs more per call here).
 """
 
 from __future__ import annotations
 
+import ctypes
+import importlib.metadata
+from typing import Any
+
 import numpy as np
 
+from hqp_hybrid.qp import _native
 from hqp_hybrid.qp.backends.base import import_module
 from hqp_hybrid.qp.cascade import Band
 from hqp_hybrid.qp.guards import Stack
@@ -53,6 +61,24 @@ AT_LIMIT = 1e-7
 #: DAQP's ``sense`` flags of an equality row (active and immutable).
 _EQUALITY = 5
 
+#: The DAQP version whose C structures ``cpp/native.cpp`` declares.
+DAQP_C_VERSION = "0.11.0"
+
+
+def c_entry_points(daqp: Any) -> tuple[int, int] | None:
+    """The addresses of ``daqp_quadprog`` and ``daqp_default_settings`` in the installed DAQP
+    extension module, or None when its version is not :data:`DAQP_C_VERSION` (or they are not
+    exported)."""
+    try:
+        if importlib.metadata.version("daqp") != DAQP_C_VERSION:
+            return None
+        library = ctypes.CDLL(daqp.__file__)
+        entry = ctypes.cast(library.daqp_quadprog, ctypes.c_void_p).value
+        defaults = ctypes.cast(library.daqp_default_settings, ctypes.c_void_p).value
+    except (importlib.metadata.PackageNotFoundError, OSError, AttributeError):
+        return None
+    return (entry, defaults) if entry and defaults else None
+
 
 class NativeHierarchy:
     """The arrays of one problem shape in DAQP's hierarchical form, allocated once.
@@ -62,37 +88,36 @@ class NativeHierarchy:
             :meth:`solve`).
         max_iter: DAQP's iteration limit.
 
+    Attributes:
+        daqp_settings: DAQP's settings of every call: ``iter_limit``, ``eps_prox``,
+            ``primal_tol`` and ``rho_soft``.
+        entry_points: The addresses of DAQP's C functions (None: through ``daqp.solve``).
+
     Raises:
         SolverNotFound: DAQP is not installed.
     """
 
     def __init__(self, stack: Stack, max_iter: int) -> None:
         self._daqp = import_module("daqp", "pip install daqp")
+        self.entry_points = c_entry_points(self._daqp)
         n, k, p = stack.n_var, stack.n_eq, stack.n_ineq
         m = sum(stack.level_rows)
-        big_n = n + m
-        top = k + m + p  # E, the levels' definitions, C: rows of the stack's products
-        self._n, self._top, self._p = n, top, p
+        self._n, self._k, self._p = n, k, p
         self._stack = stack
-        self.matrix = np.zeros((top + m + n, big_n))
-        self.matrix[k : k + m, n:] = -np.eye(m)  # A x − w = b
-        self.matrix[top : top + m, n:] = np.eye(m)  # w = 0, level by level
-        self.matrix[top + m :, :n] = np.eye(n)  # x = 0, last
-        rows = big_n + top + m + n
-        # the lower and upper limits as the rows of one array: each fill below is one copy
-        self.limits = np.zeros((2, rows))
-        self.lower, self.upper = self.limits[0], self.limits[1]
-        self.lower[n:big_n] = -np.inf  # w is free
-        self.upper[n:big_n] = np.inf
-        self.sense = np.zeros(rows, dtype=np.int32)
-        self.sense[big_n : big_n + k + m] = _EQUALITY
-        breaks = [big_n + top]
-        for r in stack.level_rows:
-            if r:
-                breaks.append(breaks[-1] + r)
+        self._levels = [r for r in stack.level_rows if r]
+        rows = k + p + m + n
+        self.matrix = np.zeros((rows, n))
+        self.matrix[k + p + m :] = np.eye(n)  # x = 0, last (fill leaves it)
+        # the lower and upper limits, simple bounds first, as the rows of one array
+        self.bounds = np.zeros((2, n + rows))
+        self.lower, self.upper = self.bounds[0], self.bounds[1]
+        self.sense = np.zeros(n + rows, dtype=np.int32)
+        self.sense[n : n + k] = _EQUALITY
+        breaks = [n + k + p]
+        for r in self._levels:
+            breaks.append(breaks[-1] + r)
         breaks.append(breaks[-1] + n)
         self.breaks = np.array(breaks, dtype=np.int32)
-        #: The keyword arguments of every ``daqp.solve`` call (see the module docstring).
         self.daqp_settings: dict[str, float] = {
             "iter_limit": max_iter,
             "eps_prox": 0.0,
@@ -103,38 +128,45 @@ class NativeHierarchy:
     def solve(self) -> tuple[FloatArray | None, int]:
         """DAQP's point of the strict hierarchy in the stack (None when DAQP fails) and its
         iterations."""
-        stack, n, top, p = self._stack, self._n, self._top, self._p
-        self.matrix[:top, :n] = stack.products[:top]
-        big_n = self.matrix.shape[1]
-        limits, hard = self.limits, stack.limits  # (2, ·): lower, upper
-        limits[:, :n] = hard[:, p:]
-        limits[:, big_n : big_n + top - p] = stack.rhs  # (both rows)
-        limits[:, big_n + top - p : big_n + top] = hard[:, :p]
+        stack = self._stack
+        _native.fill(
+            stack.products,
+            stack.rhs,
+            stack.limits,
+            self._k,
+            self._p,
+            self._levels,
+            self.matrix,
+            self.bounds,
+        )
         return self._call()
 
     def solve_rest(self, band: Band) -> tuple[FloatArray | None, int]:
         """After :meth:`solve`, with ``band`` opened in the stack's limits (its variable's
         lower bound raised): DAQP's point of the same hierarchy with the banded level emptied
-        (the next :meth:`solve` writes these rows again)."""
-        stack, n = self._stack, self._n
-        big_n = self.matrix.shape[1]
-        row = stack.starts[band.k]  # its definition row, among the general rows
-        self.matrix[row, :n] = 0.0
-        self.lower[big_n + row] = self.upper[big_n + row] = 0.0
-        self.lower[band.j] = stack.hard.lo0[band.row]
+        (its one row; the next :meth:`solve` writes it again)."""
+        row = self._p + self._stack.starts[band.k]  # among the matrix's rows
+        self.matrix[row] = 0.0
+        self.lower[self._n + row] = self.upper[self._n + row] = 0.0
+        self.lower[band.j] = self._stack.hard.lo0[band.row]
         return self._call()
 
     def _call(self) -> tuple[FloatArray | None, int]:
+        settings = self.daqp_settings
+        if self.entry_points is not None:
+            x, _, iterations = _native.quadprog(
+                *self.entry_points,
+                self.matrix,
+                self.bounds,
+                self.sense,
+                self.breaks,
+                int(settings["iter_limit"]),
+                float(settings["eps_prox"]),
+                float(settings["primal_tol"]),
+                float(settings["rho_soft"]),
+            )
+            return x, iterations
         x, _, flag, info = self._daqp.solve(  # type: ignore[attr-defined]
-            None,
-            None,
-            self.matrix,
-            self.upper,
-            self.lower,
-            self.sense,
-            self.breaks,
-            **self.daqp_settings,
+            None, None, self.matrix, self.upper, self.lower, self.sense, self.breaks, **settings
         )
-        if flag not in (1, 2):
-            return None, int(info["iterations"])
-        return x[: self._n], int(info["iterations"])
+        return (x if flag in (1, 2) else None), int(info["iterations"])
