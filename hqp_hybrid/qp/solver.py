@@ -355,18 +355,20 @@ class HierarchicalSolver:
     ) -> QPResult:
         """The result of a cascade (or certified) solution x; remembers its working set (and,
         with ``x_band``, the optimum of a level whose band opened, that optimum's)."""
+        values = None  # every row's value at x (the levels', then G0's), for both uses
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
             self._working_set = self._band_set = None
         else:
             names = self._names(problem)
-            active, ws, _ = self._sides(np.dot(hard.G0, x), hard, names)
+            values = np.dot(self._stack.products, x)
+            active, ws, _ = self._sides(values[self._stack.rows.shape[0] :], hard, names)
             self._working_set = ws if active else None
             self._band_set = self._working_set
             if x_band is not None:
                 self._band_set = self._sides(np.dot(hard.G0, x_band), hard, names)[1]
         self._last_active = bool(active)
-        return self._result(x, status, checked, solved, active, iterations)
+        return self._result(x, status, checked, solved, active, iterations, values)
 
     def _sides(
         self, v: FloatArray, hard: HardRows, names: tuple[RowName, ...]
