@@ -54,9 +54,13 @@ from hqp_hybrid.qp.guards import Stack
 from hqp_hybrid.qp.problem import FloatArray
 
 #: A hard row within this (times 1 + |row value|) of a limit at DAQP's point, or beyond it, is
-#: in the working set guessed from it (DAQP's own tolerance is 1e-8 on rows scaled
-#: to unit norm).
-AT_LIMIT = 1e-7
+#: in the working set guessed from it. DAQP's tolerance is 1e-8 on rows scaled to unit norm,
+#: but its point can sit further inside: 7.7e-7 N·m below a torque row the optimum holds, on a
+#: QP-K tick of the tick benchmark. At 1e-7, 14 of its 600 QP-K binding problems (0.2-0.5×
+#: limits) went to the cascade; at 1e-6 none, and DAQP's set was certified at once on 93.1 %
+#: of the closed-loop problems of ``benchmarks/daqp_hierarchy.py`` (92.4 % at 1e-7). A row
+#: guessed in that the optimum does not hold fails the certificate (the cascade answers).
+AT_LIMIT = 1e-6
 
 #: DAQP's ``sense`` flags of an equality row (active and immutable).
 _EQUALITY = 5
