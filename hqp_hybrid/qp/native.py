@@ -34,7 +34,7 @@ set is certified).
 The arrays are filled and DAQP is called in compiled code (``cpp/native.cpp``, the extension
 module ``hqp_hybrid.qp._native``): the fill through numpy's C API, the call through DAQP's own
 C entry point, whose address this module takes from the installed ``daqp`` extension with
-:mod:`ctypes` for the DAQP version whose structures it was written against. With another
+``ctypes`` for the DAQP version whose structures it was written against. With another
 version the same arrays go through ``daqp.solve``, the same C function behind DAQP's Python
 wrapper (about 15 µs more per call here).
 """
