@@ -33,9 +33,11 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
-# one nanobind module from one source, installed into a package folder
+# one nanobind module from one source, installed into a package folder; NOMINSIZE: nanobind
+# otherwise compiles its modules with -Os, which took the certificate from 15 to 30 µs per call
+# (Eigen's small factorisations) and the closed-form tick from 89-94 to 98-104 µs
 function(hqp_module name source destination)
-  nanobind_add_module(${name} NB_STATIC ${source})
+  nanobind_add_module(${name} NB_STATIC NOMINSIZE ${source})
   target_compile_features(${name} PRIVATE cxx_std_17)
   target_include_directories(${name} SYSTEM PRIVATE "${EIGEN_INCLUDE_DIR}" "${NUMPY_INCLUDE_DIR}")
   target_compile_definitions(${name} PRIVATE EIGEN_MPL2_ONLY)
