@@ -2,7 +2,7 @@
 //
 // One call each for the state's products (M's Cholesky factor, the tool twist), the references
 // (errors, a_p, f*, the posture reference), each law, the wrench low-pass, the joint limits' q̈
-// bounds, QP-D's q̈(τ) and the torque-margin push, instead of some forty numpy operations on
+// bounds, QP-D's rows and q̈(τ) and the torque-margin push, instead of some forty numpy operations on
 // vectors of 3 to 7 entries, whose call overhead is most of their cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
 //
 //   e = (x_d − x, log(R_d Rᵀ)),  ė = (v_d, ω_d) − J q̇,  w_p = K_p e + K_d ė,  a_p = w_p + (a_d, 0)
@@ -323,6 +323,68 @@ nb::tuple response(handle J_, handle M_, handle M_chol_, handle dJv_, handle tau
   return nb::make_tuple(qdd_obj, f);
 }
 
+// τ_b = h − Jᵀ comp (N·m), QP-D's torque offset: τ(x) = M q̈ − Jᵀ ν f + τ_b (comp = c_t S_p F_c).
+Vec qp_d_offset(const nv::VectorView& h, const nv::MatrixView& J, const nv::VectorView& comp) {
+  return h - J.transpose() * comp;
+}
+
+nb::object qp_d_bias(handle h_, handle J_, handle comp_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  auto [out, tau_b] = nv::new_vector(J.cols());
+  tau_b = qp_d_offset(nv::vector(h_, J.cols(), "h"), J, nv::vector(comp_, J.rows(), "compensation"));
+  return out;
+}
+
+// QP-D's rows of one tick (hqp_hybrid.formulation.qp_d), written into the formulation's arrays:
+//   out = Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] (m × (N + 1), N unknowns; the zero column is f's, in
+//         contact), then its scale column's first ``rows`` entries divided by −c, c their norm
+//         (1 below 1e-9): the motion level [A | b] is out's first ``rows`` rows;
+//   posture (strict priorities; skipped when A_post is None): [U, 0] and U q̈₀, M = Uᵀ U;
+//   C = [M, −Jᵀν] (in contact; M in free mode), E = [νᵀJ, 0] and e = −νᵀ J̇q̇ (in contact), νᵀJ
+//         being out's last row (Q's last column is ν);
+//   l = τ_lo − τ_b, u = τ_hi − τ_b with τ_b = h − Jᵀ comp.
+// Returns (c, τ_b).
+nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, handle damping_,
+                    handle Q_, handle qdd0_, handle h_, handle comp_, handle nu_, handle tau_lo_,
+                    handle tau_hi_, std::int64_t rows, handle out_, handle A_post_,
+                    handle b_post_, handle C_, handle E_, handle e_, handle l_, handle u_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index m = J.rows(), n = J.cols();
+  const auto nu = nv::optional_vector(nu_, m, "nu");
+  const Index n_var = n + (nu ? 2 : 1);
+  if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
+  const auto Q = nv::matrix(Q_, m, m, "Q");
+  const auto dJv = nv::vector(dJv_, m, "dJv");
+  const auto damping = nv::vector(damping_, m, "damping");
+  auto out = nv::out_matrix(out_, m, n_var + 1, "out");
+  out.leftCols(n).noalias() = Q.transpose() * J;
+  out.col(n_var - 1).noalias() = Q.transpose() * (nv::vector(a_p_, m, "a_p") - damping);
+  out.col(n_var).noalias() = Q.transpose() * (damping - dJv);
+  auto column = out.col(n_var - 1).head(rows);
+  double c = column.norm();
+  if (!(c > 1e-9)) c = 1.0;
+  column /= -c;
+  if (!A_post_.is_none()) {
+    auto A_post = nv::out_matrix(A_post_, n, n_var, "A_post");
+    const auto U = nv::matrix(U_, n, n, "U");
+    A_post.leftCols(n) = U;
+    nv::out_vector(b_post_, n, "b_post").noalias() = U * nv::vector(qdd0_, n, "qdd0");
+  }
+  auto C = nv::out_matrix(C_, n, n_var, "C");
+  C.leftCols(n) = nv::matrix(M_, n, n, "M");
+  if (nu) {
+    auto E = nv::out_matrix(E_, 1, n_var, "E");
+    E.row(0).head(n) = out.row(m - 1).head(n);
+    C.col(n) = -out.row(m - 1).head(n).transpose();
+    nv::out_vector(e_, 1, "e")[0] = -nu->dot(dJv);
+  }
+  auto [tau_b_obj, tau_b] = nv::new_vector(n);
+  tau_b = qp_d_offset(nv::vector(h_, n, "h"), J, nv::vector(comp_, m, "compensation"));
+  nv::out_vector(l_, n, "l") = nv::vector(tau_lo_, n, "tau_lo") - tau_b;
+  nv::out_vector(u_, n, "u") = nv::vector(tau_hi_, n, "tau_hi") - tau_b;
+  return nb::make_tuple(c, tau_b_obj);
+}
+
 }  // namespace
 
 NB_MODULE(_kernels, mod) {
@@ -338,6 +400,14 @@ NB_MODULE(_kernels, mod) {
   mod.def("response", &response, nb::arg("J"), nb::arg("M"), nb::arg("M_chol").none(),
           nb::arg("dJv"), nb::arg("tau_b"), nb::arg("nu").none(), nb::arg("tau"),
           "(q̈, f) that τ produces against the rigid surface of QP-D's model.");
+  mod.def("qp_d_rows", &qp_d_rows, nb::arg("J"), nb::arg("M"), nb::arg("U"), nb::arg("dJv"),
+          nb::arg("a_p"), nb::arg("damping"), nb::arg("Q"), nb::arg("qdd0"), nb::arg("h"),
+          nb::arg("compensation"), nb::arg("nu").none(), nb::arg("tau_lo"), nb::arg("tau_hi"),
+          nb::arg("rows"), nb::arg("out"), nb::arg("A_post").none(), nb::arg("b_post").none(),
+          nb::arg("C"), nb::arg("E"), nb::arg("e"), nb::arg("l"), nb::arg("u"),
+          "QP-D's rows of one tick written in place; returns (c, tau_b).");
+  mod.def("qp_d_bias", &qp_d_bias, nb::arg("h"), nb::arg("J"), nb::arg("compensation"),
+          "QP-D's torque offset tau_b = h - J^T compensation (N·m).");
   mod.def("margin_push", &margin_push, nb::arg("g"), nb::arg("dg"), nb::arg("limits"),
           nb::arg("threshold"), nb::arg("gain"), "The torque-margin push −k_m ∇U(q).");
   mod.def("sos_reset", &sos_reset, nb::arg("coef"), nb::arg("state"), nb::arg("x"),

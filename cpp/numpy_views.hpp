@@ -45,6 +45,15 @@ inline PyArrayObject* float_array(nb::handle obj, int ndim, const char* name) {
   return reinterpret_cast<PyArrayObject*>(o);
 }
 
+// The float64 ndarray behind `obj`, of any number of dimensions; TypeError naming `name`.
+inline PyArrayObject* float_array_any(nb::handle obj, const char* name) {
+  PyObject* o = obj.ptr();
+  if (!PyArray_Check(o) || PyArray_TYPE(reinterpret_cast<PyArrayObject*>(o)) != NPY_DOUBLE ||
+      !PyArray_ISALIGNED(reinterpret_cast<PyArrayObject*>(o)))
+    throw nb::type_error((std::string(name) + " must be an aligned float64 array").c_str());
+  return reinterpret_cast<PyArrayObject*>(o);
+}
+
 inline Index stride_of(PyArrayObject* a, int axis, const char* name) {
   const npy_intp bytes = PyArray_STRIDES(a)[axis];
   if (bytes % static_cast<npy_intp>(sizeof(double)) != 0)
@@ -76,6 +85,28 @@ inline MatrixView matrix(nb::handle obj, Index rows, Index cols, const char* nam
                               .c_str());
   return MatrixView(static_cast<const double*>(PyArray_DATA(a)), r, c,
                     Strides(stride_of(a, 0, name), stride_of(a, 1, name)));
+}
+
+// A writable view of a C-contiguous float64 array with `size` entries in all (any shape).
+inline double* out_data(nb::handle obj, Index size, const char* name) {
+  PyArrayObject* a = float_array_any(obj, name);
+  if (!PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISWRITEABLE(a))
+    throw nb::type_error((std::string(name) + " must be a writable C-contiguous array").c_str());
+  if (static_cast<Index>(PyArray_SIZE(a)) != size)
+    throw nb::value_error((std::string(name) + " must have " + std::to_string(size) +
+                           " entries, got " + std::to_string(PyArray_SIZE(a)))
+                              .c_str());
+  return static_cast<double*>(PyArray_DATA(a));
+}
+
+// A writable rows × cols view of a C-contiguous float64 array (written in place).
+inline MatrixOut out_matrix(nb::handle obj, Index rows, Index cols, const char* name) {
+  return MatrixOut(out_data(obj, rows * cols, name), rows, cols);
+}
+
+// A writable view of a C-contiguous float64 array of `size` entries (written in place).
+inline VectorOut out_vector(nb::handle obj, Index size, const char* name) {
+  return VectorOut(out_data(obj, size, name), size);
 }
 
 inline std::optional<VectorView> optional_vector(nb::handle obj, Index size, const char* name) {

@@ -198,3 +198,89 @@ def test_qp_d_response_is_the_rigid_contact_dynamics(robots):
                            st.rotation, st.twist)  # fmt: skip
         qdd2, f2 = _response(plain, tau_b, nu, tau)
         assert np.allclose(qdd2, qdd, rtol=1e-9, atol=1e-9) and abs(f2 - f) < 1e-9 * (1 + abs(f))
+
+
+@pytest.mark.parametrize("priorities", [hh.Strict(), hh.Weighted()])
+def test_qp_d_rows_are_their_definition(panda, priorities):
+    """QP-D's built problem, row by row, against its definition written out in numpy (contact
+    and free mode, random ticks): the motion level Tᵀ(J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0 with
+    σ = c s, the scale level σ = c, the posture level (U, U q̈₀ strict; L_Mᵀ N̄ weighted), the
+    force level f = f*, the contact row, and the torque rows M q̈ − Jᵀν f + τ_b ∈ [τ_lo, τ_hi]."""
+    formulation = FORMULATIONS["D"](panda.nv, 6, priorities, qdd_limits=False)
+    builder = BoundsBuilder(panda, (TorqueLimit(0.5 * panda.effort_limit),), 1e-3)
+    rng = np.random.default_rng(8)
+    n = panda.nv
+    for contact in (True, False, True, False):
+        state, ref, bounds = tick_inputs(panda, rng, contact, builder)
+        qp = formulation.build(state, ref, bounds).qp
+        levels = {lv.name: (lv.A, lv.b) for lv in qp.levels}
+        n_var = n + (2 if contact else 1)
+        J, M, U = state.J, state.M, state.M_chol
+        T = ref.T if contact else np.eye(6)
+        col = T.T @ (ref.a_p - ref.damping)
+        c = np.linalg.norm(col) if np.linalg.norm(col) > 1e-9 else 1.0
+        A_m = np.zeros((T.shape[1], n_var))
+        A_m[:, :n] = T.T @ J
+        A_m[:, -1] = -col / c
+        b_m = T.T @ (ref.damping - state.dJv)
+        np.testing.assert_allclose(levels["motion"][0], A_m, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(levels["motion"][1], b_m, rtol=1e-12, atol=1e-12)
+        e_s = np.zeros((1, n_var))
+        e_s[0, -1] = 1.0
+        np.testing.assert_array_equal(levels["scale"][0], e_s)
+        assert levels["scale"][1][0] == pytest.approx(c, rel=1e-14)
+        assert qp.ub[-1] == pytest.approx(c, rel=1e-14) and qp.lb[-1] == 0.0
+        if isinstance(priorities, hh.Strict):
+            P = U
+        else:
+            Mi = np.linalg.inv(M)
+            J_bar_T = np.linalg.solve(J @ Mi @ J.T, J @ Mi)  # J̄ᵀ = Λ J M⁻¹
+            P = U @ (np.eye(n) - J_bar_T.T @ J)
+        A_p = np.zeros((n, n_var))
+        A_p[:, :n] = P
+        np.testing.assert_allclose(levels["posture"][0], A_p, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(levels["posture"][1], P @ ref.posture, rtol=1e-9, atol=1e-9)
+        tau_b = state.h - J.T @ ref.compensation
+        C = np.zeros((n, n_var))
+        C[:, :n] = M
+        if contact:
+            C[:, n] = -J.T @ ref.nu
+            np.testing.assert_allclose(qp.E, [[*(ref.nu @ J), 0.0, 0.0]], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(qp.e, [-ref.nu @ state.dJv], rtol=1e-12, atol=1e-12)
+            f_row = np.zeros((1, n_var))
+            f_row[0, n] = 1.0
+            np.testing.assert_array_equal(levels["force"][0], f_row)
+            assert levels["force"][1][0] == ref.f_star
+        else:
+            assert "force" not in levels and qp.E.shape[0] == 0
+        np.testing.assert_allclose(qp.C, C, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(qp.l, bounds.tau_lo - tau_b, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(qp.u, bounds.tau_hi - tau_b, rtol=1e-12, atol=1e-9)
+
+
+def test_qp_d_rows_kernel_names_bad_arrays(panda):
+    from hqp_hybrid import _kernels
+
+    formulation = FORMULATIONS["D"](panda.nv, 6, hh.Strict(), qdd_limits=False)
+    builder = BoundsBuilder(panda, (TorqueLimit(panda.effort_limit),), 1e-3)
+    state, ref, bounds = tick_inputs(panda, np.random.default_rng(2), True, builder)
+    formulation.build(state, ref, bounds)  # (the arrays as a build leaves them)
+    arrays = formulation._modes[True]
+    args = dict(
+        J=state.J, M=state.M, U=state.M_chol, dJv=state.dJv, a_p=ref.a_p, damping=ref.damping,
+        Q=formulation.task_basis(ref), qdd0=ref.posture, h=state.h,
+        compensation=ref.compensation, nu=ref.nu, tau_lo=bounds.tau_lo, tau_hi=bounds.tau_hi,
+        rows=5, out=formulation._motion_out[True], A_post=arrays.A["posture"],
+        b_post=arrays.b["posture"], C=arrays.C, E=arrays.E, e=arrays.e, l=arrays.l, u=arrays.u,
+    )  # fmt: skip
+    _kernels.qp_d_rows(**args)
+    with pytest.raises(ValueError, match="out"):
+        _kernels.qp_d_rows(**{**args, "out": np.zeros((6, 9))})
+    with pytest.raises(TypeError, match="C"):
+        _kernels.qp_d_rows(**{**args, "C": arrays.C.T})  # not C-contiguous
+    with pytest.raises(ValueError, match="tau_lo"):
+        _kernels.qp_d_rows(**{**args, "tau_lo": bounds.tau_lo[:3]})
+    with pytest.raises(ValueError, match="rows"):
+        _kernels.qp_d_rows(**{**args, "rows": 7})
+    with pytest.raises(TypeError, match="nu"):
+        _kernels.qp_d_rows(**{**args, "nu": ref.nu.astype(np.float32)})

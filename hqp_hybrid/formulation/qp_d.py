@@ -29,7 +29,6 @@ from hqp_hybrid.formulation.base import (
     Formulation,
     ModeArrays,
     TickProblem,
-    column_norm,
     within,
 )
 from hqp_hybrid.laws import Reference
@@ -90,16 +89,16 @@ class QPD(Formulation):
         super().__init__(n, m, priorities, qdd_limits)
         self._no_names = [("", "")] * n
         self._modes: dict[bool, ModeArrays] = {}
-        # the motion level in one product: Tᵀ [J, 0, a_p − a_d, a_d − J̇q̇] = [A_motion, b_motion]
-        # (the zero column is f's, in contact), the scale's column then divided by −c
-        self._motion_in: dict[bool, np.ndarray] = {}
+        # the motion level in one product: Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] = [A_motion, b_motion]
+        # (the zero column is f's, in contact), the scale's column then divided by −c; its
+        # first rows are the level's (with Q = [T, ν], Formulation.task_basis: the last row is
+        # νᵀ J, in contact, the contact row)
         self._motion_out: dict[bool, np.ndarray] = {}
-        # (with Q = [T, ν], Formulation.task_basis: the last row of Qᵀ [J, ...] is νᵀ J, in
-        # contact, the contact row)
+        self._motion_rows: dict[bool, int] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             n_var, rows = dims.n_var, dims.level_rows["motion"]
-            self._motion_in[contact] = np.zeros((m, n_var + 1))
+            self._motion_rows[contact] = rows
             out = self._motion_out[contact] = np.zeros((m, n_var + 1))
             arrays = ModeArrays(
                 self,
@@ -137,37 +136,44 @@ class QPD(Formulation):
         if L_t is None:
             raise np.linalg.LinAlgError("M(q) is not positive definite")
         qdd0 = ref.posture
-        # Tᵀ (J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0, a_d = −K_d ẋ: s scales all but the damping
-        task = self._motion_in[contact]  # (q̈, [f], s | target)
-        task[:, :n] = J
-        np.subtract(ref.a_p, ref.damping, out=task[:, -2])
-        np.subtract(ref.damping, state.dJv, out=task[:, -1])
-        out = self._motion_out[contact]
-        np.dot(self.task_basis(ref).T, task, out=out)
-        column = A["motion"][:, -1]
-        unit = column_norm(column)
-        np.divide(column, -unit, out=column)
+        # Tᵀ (J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0, a_d = −K_d ẋ: s scales all but the damping;
+        # the motion level [A | b] as one product Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇], the posture,
+        # C = [M, −Jᵀν], the contact row and the torque rows' limits, in one compiled call
+        strict = not self.weighted
+        unit, tau_b = _kernels.qp_d_rows(
+            J,
+            M,
+            L_t,
+            state.dJv,
+            ref.a_p,
+            ref.damping,
+            self.task_basis(ref),
+            qdd0,
+            state.h,
+            ref.compensation,
+            ref.nu if contact else None,
+            bounds.tau_lo,
+            bounds.tau_hi,
+            self._motion_rows[contact],
+            self._motion_out[contact],
+            A["posture"] if strict else None,
+            b["posture"] if strict else None,
+            arrays.C,
+            arrays.E,
+            arrays.e,
+            arrays.l,
+            arrays.u,
+        )
         b["scale"][0] = unit
-        posture = A["posture"]  # the f and s columns stay 0
-        if self.weighted:
+        if not strict:  # the posture projected: L_Mᵀ N̄, N̄ = I − J̄ J (the f and s columns stay 0)
             JMi = J @ state.M_inv
             Lam_JMi = np.linalg.solve(JMi @ J.T, JMi)  # Λ J M⁻¹ = J̄ᵀ
-            P = L_t - (L_t @ Lam_JMi.T) @ J  # L_Mᵀ N̄, N̄ = I − J̄ J
-            posture[:, :n] = P
+            P = L_t - (L_t @ Lam_JMi.T) @ J
+            A["posture"][:, :n] = P
             b["posture"][:] = P @ qdd0
-        else:
-            posture[:, :n] = L_t
-            np.dot(L_t, qdd0, out=b["posture"])
-        tau_b = _bias(state, ref)
-        C = arrays.C
-        C[:, :n] = M
         ub = arrays.ub
         if contact:
             b["force"][0] = ref.f_star
-            j_nu = out[-1, :n]  # νᵀ J
-            arrays.E[0, :n] = j_nu
-            arrays.e[0] = -float(ref.nu @ state.dJv)
-            np.negative(j_nu, out=C[:, n])
         if not arrays.same_bounds(bounds):
             if contact:
                 ub[n] = np.inf if bounds.max_force is None else bounds.max_force
@@ -175,8 +181,6 @@ class QPD(Formulation):
                 arrays.lb[:n] = bounds.qdd_lo
                 ub[:n] = bounds.qdd_hi
         ub[-1] = unit
-        np.subtract(bounds.tau_lo, tau_b, out=arrays.l)
-        np.subtract(bounds.tau_hi, tau_b, out=arrays.u)
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return DTick(qp, state, tau_b, ref.nu if contact else None, unit, arrays.names)
 
@@ -203,8 +207,9 @@ class QPD(Formulation):
 
 
 def _bias(state: RobotState, ref: Reference) -> np.ndarray:
-    """τ_b = h − c_t Jᵀ S_p F_c (N·m): τ(x) = M q̈ − Jᵀ ν f + τ_b."""
-    return state.h - state.J.T @ ref.compensation
+    """τ_b = h − c_t Jᵀ S_p F_c (N·m): τ(x) = M q̈ − Jᵀ ν f + τ_b (the same compiled arithmetic
+    as :meth:`QPD.build`'s, ``cpp/kernels.cpp``)."""
+    return _kernels.qp_d_bias(state.h, state.J, ref.compensation)
 
 
 def _response(
