@@ -1,5 +1,5 @@
-# The compiled parts of hqp_hybrid: the working-set certificate of the QP layer, its call of
-# DAQP's hierarchical mode, and the closed-form laws with their per-tick references.
+# The compiled parts of hqp_hybrid: the QP layer's input guard, working-set certificate and call
+# of DAQP's hierarchical mode, and the arithmetic of a tick (references, laws, QP-D's rows).
 cmake_minimum_required(VERSION 3.18...3.31)
 project(hqp_hybrid LANGUAGES CXX)
 
@@ -47,3 +47,4 @@ endfunction()
 hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
 hqp_module(_kernels cpp/kernels.cpp hqp_hybrid)
 hqp_module(_native cpp/native.cpp hqp_hybrid/qp)
+hqp_module(_guard cpp/guard.cpp hqp_hybrid/qp)

@@ -4,6 +4,8 @@ x; shapes that do not match the construction raise ``ValueError`` naming the arg
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -270,3 +272,88 @@ def test_solution_is_always_finite_and_feasible_when_ok(backend):
 def test_settings_validate_their_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SolverSettings(**kwargs)
+
+
+# ------------------------------------------------------ the compiled common case of the guard
+
+
+def _filled(problem, n_eq=K, n_ineq=P):
+    from hqp_hybrid.qp.guards import Stack, _validate_into
+
+    stack = Stack(N, [2, 3], n_eq, n_ineq)
+    return stack, _validate_into(problem, stack)
+
+
+def test_the_common_case_copies_the_problem_into_the_stack():
+    """A problem that needs no conversion lands in the stack as it is: the stacked rows
+    [E; A_1; A_2; C; I], the targets [e; b_1; b_2] and the limits [l, lb; u, ub] equal the
+    problem's own arrays (a strided A too); absent limits are ∓inf, absent E, e, C allowed with
+    no such rows; the weights come back as floats."""
+    prob = base_problem()
+    stack, checked = _filled(prob)
+    assert checked is not None and checked.bad is None
+    A = [lv.A for lv in prob.levels]
+    np.testing.assert_array_equal(stack.products, np.vstack([prob.E, *A, prob.C, np.eye(N)]))
+    np.testing.assert_array_equal(
+        stack.rhs, np.concatenate([prob.e, *(lv.b for lv in prob.levels)])
+    )
+    np.testing.assert_array_equal(stack.limits, [[*prob.l, *prob.lb], [*prob.u, *prob.ub]])
+    assert checked.weights == (1.0, 1.0)
+    for got, want in zip((checked.C, checked.l, checked.u, checked.lb, checked.ub),
+                         (prob.C, prob.l, prob.u, prob.lb, prob.ub), strict=True):  # fmt: skip
+        np.testing.assert_array_equal(got, want)
+    wide = np.random.default_rng(1).normal(size=(3, 2 * N))
+    strided = base_problem(
+        levels=[prob.levels[0], Level("b", wide[:, ::2], prob.levels[1].b, weight=np.float64(2))],
+        l=None, u=None, lb=None, ub=None,
+    )  # fmt: skip
+    stack, checked = _filled(strided)
+    assert checked is not None and checked.weights == (1.0, 2.0)
+    np.testing.assert_array_equal(stack.products[3:6], wide[:, ::2])
+    assert np.all(stack.limits[0] == -np.inf) and np.all(stack.limits[1] == np.inf)
+    bare = Problem(levels=prob.levels)
+    stack, checked = _filled(bare, n_eq=0, n_ineq=0)
+    assert checked is not None and checked.E.shape == (0, N) and checked.C.shape == (0, N)
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"C": np.zeros((P, N), dtype=np.float32)},  # to convert
+        {"C": np.zeros((P, N)).astype(">f8")},  # another byte order
+        {"C": np.zeros((P, N)).view(type("Subclass", (np.ndarray,), {}))},
+        {"C": [[0.0] * N] * P},  # a list
+        {"lb": np.full(N + 1, -1.0)},  # a shape to report
+        {"e": None},  # E without e
+        {"C": np.full((P, N), np.nan)},
+        {"E": np.full((K, N), np.inf)},
+        {"lb": np.full(N, np.nan)},
+        {"l": np.array([1.0, 1.0]), "u": np.array([0.0, 2.0])},  # l > u
+        {"lb": np.full(N, np.inf), "ub": np.full(N, np.inf)},  # a bound that can never hold
+        {"ub": np.full(N, -np.inf), "lb": np.full(N, -np.inf)},
+        {"ineq_names": ["only one"]},
+        {"bound_names": ["x"] * (N + 1)},
+    ],
+)
+def test_anything_else_is_left_to_the_full_path(changes):
+    """Each of these needs a conversion, a message or a refusal: the compiled case declines
+    (None), and the full path gives the same verdict it gives without a stack."""
+    from hqp_hybrid.qp.guards import Stack, validate
+
+    prob = base_problem(**changes)
+    assert _filled(prob)[1] is None
+    try:
+        alone = validate(prob, N, [2, 3], K, P)
+    except ValueError as exc:
+        with pytest.raises(ValueError, match=re.escape(str(exc))):
+            validate(prob, N, [2, 3], K, P, Stack(N, [2, 3], K, P))
+        return
+    staged = validate(prob, N, [2, 3], K, P, Stack(N, [2, 3], K, P))
+    assert staged.bad == alone.bad
+
+
+@pytest.mark.parametrize("weight", [-1.0, np.inf, np.nan, "heavy", None])
+def test_a_weight_that_is_not_a_finite_number_is_left_to_the_full_path(weight):
+    lv = base_problem().levels
+    prob = base_problem(levels=[lv[0], Level("b", lv[1].A, lv[1].b, weight=weight)])
+    assert _filled(prob)[1] is None

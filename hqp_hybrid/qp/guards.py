@@ -18,12 +18,12 @@ scaled by ``1 + |row value|`` (relative for large values, absolute near 0).
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
+from hqp_hybrid.qp import _guard
 from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
 
 _F64 = np.dtype(np.float64)
@@ -219,6 +219,7 @@ class Stack:
         "A",
         "E",
         "G0",
+        "_checked",
         "_weights",
         "augmented",
         "augmented_rhs",
@@ -277,6 +278,7 @@ class Stack:
         )
         self.hard_shapes = (((n_eq,), (n_eq, n_var), (n_ineq, n_var)), ((n_ineq,), (n_var,)))
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
+        self._checked: Checked | None = None
         # the strict equality-first step's augmented system (its constant blocks made here)
         self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
         if self.live:
@@ -284,6 +286,18 @@ class Stack:
             first = starts[last]
             for i in range(first, first + self.level_rows[last]):
                 self.augmented[i, i] = 1.0
+
+    def checked(self, weights: tuple[float, ...]) -> Checked:
+        """The :class:`Checked` of the data in this stack, as views of it (made again only when
+        the weights change)."""
+        cached = self._checked
+        if cached is None or cached.weights != weights:
+            p, lim = self.n_ineq, self.limits
+            cached = self._checked = Checked(
+                self.A, self.b, weights, self.E, self.e, self.G0[:p],
+                lim[0, :p], lim[1, :p], lim[0, p:], lim[1, p:], None,
+            )  # fmt: skip
+        return cached
 
     def row_weights(self, weights: tuple[float, ...]) -> FloatArray:
         """Each level row's weight (the level's), rows of E left out; made again only when
@@ -452,71 +466,19 @@ def _exact_limits(
 
 
 def _validate_into(problem: Problem, stack: Stack) -> Checked | None:
-    """``_validate_fast`` copying the data into ``stack`` as it goes: the same cases are
-    accepted (the same answer otherwise: ``None``, left to the full path), with one
-    finiteness reduction over the stack's data and one check of the limits' stack (the
-    checks of ``_exact`` and ``_exact_limits`` inlined, against the stack's shapes)."""
-    ws = []
-    ndarray = np.ndarray
-    for lev, (a_shape, b_shape, A_k, b_k) in zip(problem.levels, stack.slots, strict=True):
-        A, b = lev.A, lev.b
-        if not (
-            type(A) is ndarray
-            and A.dtype is _F64
-            and A.shape == a_shape
-            and type(b) is ndarray
-            and b.dtype is _F64
-            and b.shape == b_shape
-        ):
-            return None
-        w = float(lev.weight)
-        if not (w >= 0.0 and w < math.inf):
-            return None
-        A_k[...] = A
-        b_k[...] = b
-        ws.append(w)
-    n_eq, n_ineq = stack.n_eq, stack.n_ineq
-    (e_shape, E_shape, C_shape), (p_shape, n_shape) = stack.hard_shapes
-    E, e, C = problem.E, problem.e, problem.C
-    if not (E is None and e is None and n_eq == 0):
-        if not (_exact(E, E_shape) and _exact(e, e_shape)):
-            return None
-        if n_eq:
-            stack.E[...] = E
-            stack.e[...] = e
-    if C is None and n_ineq == 0:
-        C = constant(C_shape, 0.0)
-    elif not _exact(C, C_shape):
-        return None
-    l, u, lb, ub = problem.l, problem.u, problem.lb, problem.ub  # noqa: E741
-    if not (
-        (l is None or _exact(l, p_shape))
-        and (u is None or _exact(u, p_shape))
-        and (lb is None or _exact(lb, n_shape))
-        and (ub is None or _exact(ub, n_shape))
-    ):
-        return None
-    names = problem.ineq_names
-    if names is not None and len(names) != n_ineq:
-        return None
-    names = problem.bound_names
-    if names is not None and len(names) != stack.n_var:
-        return None
-    l = constant(p_shape, -np.inf) if l is None else l  # noqa: E741
-    u = constant(p_shape, np.inf) if u is None else u
-    lb = constant(n_shape, -np.inf) if lb is None else lb
-    ub = constant(n_shape, np.inf) if ub is None else ub
-    stack._fill_hard(C, l, u, lb, ub)
-    # one sum for every matrix and target (a product with ones): NaN and ±inf propagate into
-    # it (as in _validate_fast, an overflow of huge data counts too, and the full path decides)
-    if not math.isfinite(np.dot(stack.data, stack.ones)):
-        return None
-    # every lower limit ≤ its upper one (NaN fails every comparison: NaN limits too), then
-    # none +inf (lower) or −inf (upper); over plain floats, cheaper for a few dozen rows
-    lo, hi = stack.limits.tolist()
-    if not (all(map(operator.le, lo, hi)) and max(lo) < math.inf and min(hi) > -math.inf):
-        return None
-    return Checked(stack.A, stack.b, tuple(ws), stack.E, stack.e, C, l, u, lb, ub, None)
+    """``_validate_fast`` copying the data into ``stack``, compiled (``cpp/guard.cpp``): the
+    same cases are accepted, every array already a float64 ``numpy.ndarray`` of the solver's
+    shape (absent E, e, C, limits as in ``_validate_fast``), its numbers finite, the weights
+    finite and ≥ 0, each lower limit ≤ its upper one and the names of the right lengths;
+    anything else gives None, left to the full path. The numbers are checked one by one as
+    they are copied, where ``_validate_fast`` sums each array: huge finite data whose sum
+    overflows pass here. The :class:`Checked` returned holds views of the stack (the same
+    numbers)."""
+    weights = _guard.fill_stack(
+        problem, stack.products, stack.rhs, stack.limits, stack.n_eq, stack.n_ineq,
+        stack.level_rows,
+    )  # fmt: skip
+    return None if weights is None else stack.checked(weights)
 
 
 def _finite(arr: FloatArray) -> bool:
