@@ -2,7 +2,7 @@
 //
 // One call each for the state's products (M's Cholesky factor, the tool twist), the references
 // (errors, a_p, f*, the posture reference), each law, the wrench low-pass, the joint limits' q̈
-// bounds, QP-D's rows and q̈(τ) and the torque-margin push, instead of some forty numpy operations on
+// bounds, the rows of QP-D and QP-K, QP-D's q̈(τ) and the torque-margin push, instead of some forty numpy operations on
 // vectors of 3 to 7 entries, whose call overhead is most of their cost. The math of the references and laws is the one documented in hqp_hybrid/laws.py:
 //
 //   e = (x_d − x, log(R_d Rᵀ)),  ė = (v_d, ω_d) − J q̇,  w_p = K_p e + K_d ė,  a_p = w_p + (a_d, 0)
@@ -385,6 +385,56 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
   return nb::make_tuple(c, tau_b_obj);
 }
 
+// QP-K's rows of one tick (hqp_hybrid.formulation.qp_k), written into the formulation's
+// arrays, or None when J Jᵀ is not positive definite (the tool Jacobian lost rank):
+//   [W h, W] = (J Jᵀ)⁻¹ [J h, J] (Cholesky), W the wrench map of τ;
+//   out = Qᵀ [W h, W, w_p − w_d, W h + w_d − comp] (m × (n + 3)), then its scale column's first
+//         ``rows`` entries divided by −c, c their norm (1 below 1e-9): the motion level [A | b]
+//         is out's first ``rows`` rows, columns 1 to n + 2;
+//   posture (n > m; skipped when A_post is None): N_K = I − Jᵀ W and N_K (h + τ_post);
+//   the contact row (``contact_row`` given: its first n entries) νᵀ W, out's last row (Q's last
+//         column is ν).
+// Returns (c, νᵀ W h) (the second 0 without a contact row).
+nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle comp_,
+                     handle Q_, handle posture_, std::int64_t rows, handle out_, handle A_post_,
+                     handle b_post_, handle contact_row_) {
+  const auto J = nv::matrix(J_, -1, -1, "J");
+  const Index m = J.rows(), n = J.cols();
+  if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
+  const auto h = nv::vector(h_, n, "h");
+  const auto damping = nv::vector(damping_, m, "damping");
+  const auto Q = nv::matrix(Q_, m, m, "Q");
+  auto out = nv::out_matrix(out_, m, n + 3, "out");
+  Eigen::LLT<Mat> llt(J * J.transpose());
+  if (llt.info() != Eigen::Success) return nb::none();
+  Mat task(m, n + 3);
+  task.col(0) = J * h;
+  task.middleCols(1, n) = J;
+  llt.solveInPlace(task.leftCols(n + 1));
+  task.col(n + 1) = nv::vector(w_p_, m, "w_p") - damping;
+  task.col(n + 2) = task.col(0) + damping - nv::vector(comp_, m, "compensation");
+  if (!task.allFinite()) return nb::none();
+  out.noalias() = Q.transpose() * task;
+  auto column = out.col(n + 1).head(rows);
+  double c = column.norm();
+  if (!(c > 1e-9)) c = 1.0;
+  column /= -c;
+  if (!A_post_.is_none()) {
+    auto A_post = nv::out_matrix(A_post_, n, n + 1, "A_post");
+    A_post.leftCols(n) = -J.transpose() * task.middleCols(1, n);
+    A_post.leftCols(n).diagonal().array() += 1.0;
+    nv::out_vector(b_post_, n, "b_post").noalias() =
+        A_post.leftCols(n) * (h + nv::vector(posture_, n, "posture"));
+  }
+  double nu_Wh = 0.0;
+  if (!contact_row_.is_none()) {
+    auto row = nv::out_matrix(contact_row_, 1, n + 1, "contact_row");
+    row.row(0).head(n) = out.row(m - 1).segment(1, n);
+    nu_Wh = out(m - 1, 0);
+  }
+  return nb::make_tuple(c, nu_Wh);
+}
+
 }  // namespace
 
 NB_MODULE(_kernels, mod) {
@@ -406,6 +456,11 @@ NB_MODULE(_kernels, mod) {
           nb::arg("rows"), nb::arg("out"), nb::arg("A_post").none(), nb::arg("b_post").none(),
           nb::arg("C"), nb::arg("E"), nb::arg("e"), nb::arg("l"), nb::arg("u"),
           "QP-D's rows of one tick written in place; returns (c, tau_b).");
+  mod.def("qp_k_rows", &qp_k_rows, nb::arg("J"), nb::arg("h"), nb::arg("w_p"),
+          nb::arg("damping"), nb::arg("compensation"), nb::arg("Q"), nb::arg("posture"),
+          nb::arg("rows"), nb::arg("out"), nb::arg("A_post").none(), nb::arg("b_post").none(),
+          nb::arg("contact_row").none(),
+          "QP-K's rows of one tick written in place; (c, nu^T W h), or None (J J^T singular).");
   mod.def("qp_d_bias", &qp_d_bias, nb::arg("h"), nb::arg("J"), nb::arg("compensation"),
           "QP-D's torque offset tau_b = h - J^T compensation (N·m).");
   mod.def("margin_push", &margin_push, nb::arg("g"), nb::arg("dg"), nb::arg("limits"),

@@ -284,3 +284,55 @@ def test_qp_d_rows_kernel_names_bad_arrays(panda):
         _kernels.qp_d_rows(**{**args, "rows": 7})
     with pytest.raises(TypeError, match="nu"):
         _kernels.qp_d_rows(**{**args, "nu": ref.nu.astype(np.float32)})
+
+
+def test_qp_k_rows_are_their_definition(panda):
+    """QP-K's built problem against its definition in numpy, with W = (J Jᵀ)⁻¹ J written as a
+    least-squares solve: motion Tᵀ W τ − σ Tᵀ (w_p − w_d) / c = Tᵀ (W h + w_d − comp), scale
+    σ = c, posture N_K = I − Jᵀ W with N_K (h + τ_post), force νᵀ W τ = νᵀ W h − f* (its
+    row also the hard contact row, limited by νᵀ W h − f_max and νᵀ W h)."""
+    formulation = FORMULATIONS["K"](panda.nv, 6, hh.Strict(), qdd_limits=False)
+    builder = BoundsBuilder(panda, (TorqueLimit(0.5 * panda.effort_limit),), 1e-3)
+    rng = np.random.default_rng(9)
+    n = panda.nv
+    for contact in (True, False, True):
+        state, ref, bounds = tick_inputs(panda, rng, contact, builder)
+        qp = formulation.build(state, ref, bounds).qp
+        levels = {lv.name: (lv.A, lv.b) for lv in qp.levels}
+        J, h = state.J, state.h
+        W = np.linalg.lstsq(J @ J.T, J, rcond=None)[0]
+        T = ref.T if contact else np.eye(6)
+        col = T.T @ (ref.w_p - ref.damping)
+        c = np.linalg.norm(col)
+        A_m = np.hstack([T.T @ W, (-col / c)[:, None]])
+        b_m = T.T @ (W @ h + ref.damping - ref.compensation)
+        np.testing.assert_allclose(levels["motion"][0], A_m, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(levels["motion"][1], b_m, rtol=1e-9, atol=1e-9)
+        assert levels["scale"][1][0] == pytest.approx(c, rel=1e-12)
+        N_K = np.eye(n) - J.T @ W
+        np.testing.assert_allclose(levels["posture"][0][:, :n], N_K, rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(levels["posture"][0][:, n], 0.0)
+        np.testing.assert_allclose(
+            levels["posture"][1], N_K @ (h + ref.posture), rtol=1e-9, atol=1e-9
+        )
+        if contact:
+            nu_W = ref.nu @ W
+            np.testing.assert_allclose(levels["force"][0], [[*nu_W, 0.0]], rtol=1e-9, atol=1e-9)
+            assert levels["force"][1][0] == pytest.approx(nu_W @ h - ref.f_star, abs=1e-9)
+            np.testing.assert_allclose(qp.C[:1], [[*nu_W, 0.0]], rtol=1e-9, atol=1e-9)
+            assert qp.u[0] == pytest.approx(nu_W @ h, abs=1e-9) and qp.l[0] == -np.inf
+        else:
+            assert "force" not in levels
+        np.testing.assert_array_equal(qp.lb[:n], bounds.tau_lo)
+        np.testing.assert_array_equal(qp.ub[:n], bounds.tau_hi)
+
+
+def test_qp_k_rows_report_a_jacobian_out_of_rank(panda):
+    formulation = FORMULATIONS["K"](panda.nv, 6, hh.Strict(), qdd_limits=False)
+    builder = BoundsBuilder(panda, (TorqueLimit(panda.effort_limit),), 1e-3)
+    state, ref, bounds = tick_inputs(panda, np.random.default_rng(3), True, builder)
+    J = state.J.copy()
+    J[5] = J[4]  # two equal task rows: J Jᵀ singular
+    state.J = J
+    with pytest.raises(np.linalg.LinAlgError, match="lost rank"):
+        formulation.build(state, ref, bounds)

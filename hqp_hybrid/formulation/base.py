@@ -47,13 +47,6 @@ class Dims:
 SCALE_BACKOFF = 0.2
 
 
-def column_norm(column: np.ndarray) -> float:
-    """The norm of the motion reference's column, the unit of the motion scale's variable
-    (1 when the reference is negligible)."""
-    norm = math.hypot(*column.tolist())  # (a handful of entries)
-    return norm if norm > 1e-9 else 1.0
-
-
 class TickProblem(ABC):
     """One tick's QP (:attr:`qp`) and the maps that decode a solution x of it.
 

@@ -20,15 +20,14 @@ limits through q̈ = M⁻¹ (τ − h + Jᵀ F_c).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.formulation.base import (
     Dims,
     Formulation,
     ModeArrays,
     TickProblem,
-    column_norm,
     within,
 )
 from hqp_hybrid.laws import Reference
@@ -80,22 +79,19 @@ class QPK(Formulation):
 
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         super().__init__(n, m, priorities, qdd_limits)
-        self._eye = np.eye(n)
         self._s_names = [("s_min", "")]
         self._modes: dict[bool, ModeArrays] = {}
-        # [W h, W] by one Cholesky solve in place (column-major: its first n + 1 columns are
-        # the right-hand side [J h, J]), then the motion level and the normal row in one
-        # product: Qᵀ [W h, W, w_p − w_d, W h + w_d − c_t S_p F_c] with Q = [T, ν]
-        # (Formulation.task_basis) is [·, A_motion, b_motion] on its first rows and
-        # [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the scale's column then divided by −c
-        self._motion_in = np.zeros((m, n + 3), order="F")
-        self._jjt = np.zeros((m, m))  # J Jᵀ, factored in place each tick
+        # the motion level and the normal row in one product: Qᵀ [W h, W, w_p − w_d,
+        # W h + w_d − c_t S_p F_c] with Q = [T, ν] (Formulation.task_basis) is [·, A_motion,
+        # b_motion] on its first rows and [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the
+        # scale's column then divided by −c (``cpp/kernels.cpp``, qp_k_rows)
         self._motion_out: dict[bool, np.ndarray] = {}
+        self._motion_rows: dict[bool, int] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             # the hard rows: the contact row (also the force level's matrix), then q̈'s
             C = np.zeros((dims.n_ineq, n + 1))
-            rows = dims.level_rows["motion"]
+            rows = self._motion_rows[contact] = dims.level_rows["motion"]
             out = self._motion_out[contact] = np.zeros((m, n + 3))
             arrays = ModeArrays(
                 self,
@@ -118,44 +114,37 @@ class QPK(Formulation):
 
     def build(self, state: RobotState, ref: Reference, bounds: Bounds) -> KTick:
         n = self.n
-        J = state.J
-        task = self._motion_in  # (W h, W = (J Jᵀ)⁻¹ J, w_p − w_d, target), column-major
-        np.dot(J, state.h, out=task[:, 0])
-        task[:, 1 : n + 1] = J
-        JJt = self._jjt
-        np.dot(J, J.T, out=JJt)
-        # (J Jᵀ is symmetric: its transpose is the column-major matrix the solve takes as is;
-        # the arguments: a, b, lower, overwrite_a, overwrite_b)
-        _, _, info = lapack.dposv(JJt.T, task[:, : n + 1], 0, 1, 1)
-        if info != 0:
-            raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
-        Wh, W = task[:, 0], task[:, 1 : n + 1]
         contact = ref.normal is not None
         arrays = self._modes[contact]
         A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
-        # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole
-        np.subtract(ref.w_p, ref.damping, out=task[:, n + 1])
-        target = task[:, n + 2]
-        np.add(Wh, ref.damping, out=target)
-        target -= ref.compensation
-        out = self._motion_out[contact]
-        np.dot(self.task_basis(ref).T, task, out=out)
-        a_n, nu_Wh = None, 0.0
+        posture = n > self.m
+        # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole;
+        # W = (J Jᵀ)⁻¹ J, the motion level, the posture rows and the contact row νᵀ W in one
+        # compiled call
+        found = _kernels.qp_k_rows(
+            state.J,
+            state.h,
+            ref.w_p,
+            ref.damping,
+            ref.compensation,
+            self.task_basis(ref),
+            ref.posture,
+            self._motion_rows[contact],
+            self._motion_out[contact],
+            A["posture"] if posture else None,
+            b["posture"] if posture else None,
+            A["force"] if contact else None,
+        )
+        if found is None:
+            raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
+        unit, nu_Wh = found
+        a_n = None
         if contact:
             a_n = A["force"]  # = C[:1], the contact row νᵀ W
-            a_n[0, :n] = out[-1, 1 : n + 1]
-            nu_Wh = float(out[-1, 0])
             b["force"][0] = nu_Wh - ref.f_star
             l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
             u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
-        column = A["motion"][:, n]
-        unit = column_norm(column)
-        np.divide(column, -unit, out=column)
         b["scale"][0] = unit
-        if n > self.m:
-            N_K = A["posture"][:, :n]
-            np.subtract(self._eye, J.T @ W, out=N_K)  # = Z Zᵀ: ‖N_K r‖ = ‖Zᵀ r‖, one product
-            np.dot(N_K, state.h + ref.posture, out=b["posture"])
         if self.qdd_limits:
             offset = _qdd_offset(state, ref)  # q̈ = M⁻¹τ − offset
             k = 1 if contact else 0
