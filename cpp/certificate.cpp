@@ -412,23 +412,54 @@ Certified certify_at_stack(handle x0, double at_tol, handle products, handle rhs
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
-// One byte per row: bit 0 set at its lower limit (v <= lo + tol (1 + |v|)), bit 1 at its upper
+// One row's byte: bit 0 set at its lower limit (v <= lo + tol (1 + |v|)), bit 1 at its upper
 // one (v >= hi − tol (1 + |v|)), bit 2 when a row at a limit lies beyond one (v < lo or v > hi).
+char side_of(double v, double lo, double hi, double tol) {
+  const double band = tol * (1.0 + std::abs(v));
+  const bool at_lo = v <= lo + band, at_hi = v >= hi - band;
+  const bool beyond = (at_lo || at_hi) && (v < lo || v > hi);
+  return static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
+}
+
+// One byte per row (side_of).
 nb::bytes sides(handle v_, handle lo_, handle hi_, double tol) {
   const auto v = nv::vector(v_, -1, "v");
   const Index m = v.size();
   const auto lo = nv::vector(lo_, m, "lo");
   const auto hi = nv::vector(hi_, m, "hi");
   std::string out(static_cast<size_t>(m), '\0');
-  for (Index i = 0; i < m; ++i) {
-    const double vi = v[i], li = lo[i], hi_i = hi[i];
-    const double band = tol * (1.0 + std::abs(vi));
-    const bool at_lo = vi <= li + band, at_hi = vi >= hi_i - band;
-    const bool beyond = (at_lo || at_hi) && (vi < li || vi > hi_i);
-    out[static_cast<size_t>(i)] =
-        static_cast<char>((at_lo ? 1 : 0) | (at_hi ? 2 : 0) | (beyond ? 4 : 0));
-  }
+  for (Index i = 0; i < m; ++i) out[static_cast<size_t>(i)] = side_of(v[i], lo[i], hi[i], tol);
   return nb::bytes(out.data(), out.size());
+}
+
+// One solution x of a solver's stack (see hierarchy_of_stack), in one pass: ‖A_k x − b_k‖ of
+// each level (``level_rows``, after E's ``n_eq`` rows; 0 for a level without rows), and the
+// bytes of sides() of the hard rows' values G0 x.
+nb::tuple level_values(handle products_, handle rhs_, handle limits_, handle x_,
+                       std::int64_t n_eq, const std::vector<std::int64_t>& level_rows,
+                       double tol) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const Index N = P.cols();
+  const auto x = nv::vector(x_, N, "x");
+  const auto r = nv::vector(rhs_, -1, "rhs");
+  const Index n_rows = r.size(), m = P.rows() - n_rows;
+  const auto L = nv::matrix(limits_, 2, m, "limits");
+  const Vec values = P * x;
+  PyObject* residuals = PyTuple_New(static_cast<Py_ssize_t>(level_rows.size()));
+  if (residuals == nullptr) throw nb::python_error();
+  const nb::object out = nb::steal(residuals);
+  Index start = static_cast<Index>(n_eq);
+  for (size_t k = 0; k < level_rows.size(); ++k) {
+    const Index rows = static_cast<Index>(level_rows[k]);
+    if (rows < 0 || start + rows > n_rows)
+      throw nb::value_error("level_values: the levels' rows lie outside the stack's");
+    const double norm = (values.segment(start, rows) - r.segment(start, rows)).norm();
+    PyTuple_SET_ITEM(residuals, static_cast<Py_ssize_t>(k), PyFloat_FromDouble(norm));
+    start += rows;
+  }
+  std::string code(static_cast<size_t>(m), '\0');
+  for (Index i = 0; i < m; ++i) code[static_cast<size_t>(i)] = side_of(values[n_rows + i], L(0, i), L(1, i), tol);
+  return nb::make_tuple(out, nb::bytes(code.data(), code.size()));
 }
 
 }  // namespace
@@ -456,6 +487,10 @@ NB_MODULE(_certificate, m) {
   m.def("sides", &sides, nb::arg("v"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         "One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol "
         "(1 + |v|)), 4 beyond a limit it is at.");
+  m.def("level_values", &level_values, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
+        nb::arg("x"), nb::arg("n_eq"), nb::arg("level_rows"), nb::arg("tol"),
+        "(the levels' residuals ‖A_k x − b_k‖, sides() of the hard rows at x) on a solver's "
+        "stack.");
   m.def(
       "nnls_residual",
       [](handle B, handle c) { return nnls_residual(matrix_of(B, "B"), vector_of(c, "c")); },

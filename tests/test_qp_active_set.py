@@ -14,7 +14,7 @@ from conftest import assert_same_command, binding_controller, binding_tick
 import hqp_hybrid as hh
 from hqp_hybrid.qp import HierarchicalSolver, Level, Problem, SolverSettings
 from hqp_hybrid.qp.active_set import WorkingSet, certified_at, certified_solution, working_set
-from hqp_hybrid.qp.guards import HardRows, _append_names, validate
+from hqp_hybrid.qp.guards import HardRows, Stack, _append_names, validate
 
 N = 8
 DIMS = (1, 3, N)  # a force-like row, a motion-like level, a full-rank posture-like level
@@ -401,7 +401,6 @@ def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
     refuses spans outside the stack."""
     from hqp_hybrid.qp import _certificate
     from hqp_hybrid.qp.active_set import certified_at_stack, certified_stack
-    from hqp_hybrid.qp.guards import Stack
 
     rng = np.random.default_rng(21 + n_eq)
     rows = (1, 0, 3, N)
@@ -464,3 +463,46 @@ def test_certificate_on_the_stack_is_the_certificate_on_the_levels(n_eq):
             _certificate.certify_at_stack(
                 x0, 1e-7, stack.products, stack.rhs, stack.limits, n_eq, [0, 1], 1e-9, 1
             )
+
+
+@pytest.mark.parametrize("n_eq", [0, 1])
+def test_level_values_are_the_residuals_and_the_sides_at_x(n_eq):
+    """``_certificate.level_values`` on a solver's stack: each level's ‖A_k x − b_k‖ against
+    numpy's norm of the level's own arrays (0 for a level without rows), and the hard rows'
+    bytes against ``sides`` of G0 x (tested above against the side tests written out here),
+    with rows placed on their limits."""
+    from hqp_hybrid.qp import _certificate
+
+    rng = np.random.default_rng(12)
+    rows = (1, 0, 3, N)
+    for _ in range(50):
+        levels = [Level(f"L{k}", rng.normal(size=(r, N)), rng.normal(size=r)) for k, r in
+                  enumerate(rows)]  # fmt: skip
+        x = rng.normal(size=N)
+        C = rng.normal(size=(P, N))
+        v = C @ x
+        l, u = v - rng.uniform(0, 1, P), v + rng.uniform(0, 1, P)  # noqa: E741
+        l[0], u[1] = v[0], v[1]  # two rows on a limit
+        prob = Problem(
+            levels=levels,
+            E=rng.normal(size=(n_eq, N)) if n_eq else None,
+            e=rng.normal(size=n_eq) if n_eq else None,
+            C=C, l=l, u=u, lb=x - 1.0, ub=np.where(rng.random(N) < 0.3, x, x + 1.0),
+        )  # fmt: skip
+        stack = Stack(N, rows, n_eq, P)
+        assert validate(prob, N, rows, n_eq, P, stack).bad is None
+        residuals, code = _certificate.level_values(
+            stack.products, stack.rhs, stack.limits, x, n_eq, rows, 1e-9
+        )
+        want = [float(np.linalg.norm(lv.A @ x - lv.b)) for lv in levels]
+        np.testing.assert_allclose(residuals, want, rtol=1e-13, atol=1e-15)
+        assert residuals[1] == 0.0
+        # (G0 x by Eigen, not numpy: the same within an ulp, which may flip "beyond" (bit 4) of
+        # a row placed exactly on its limit, never "at" within the 1e-9 band)
+        flags = np.frombuffer(code, dtype=np.uint8)
+        want_flags = np.frombuffer(
+            _certificate.sides(stack.G0 @ x, stack.limits[0], stack.limits[1], 1e-9), np.uint8
+        )
+        np.testing.assert_array_equal(flags & 3, want_flags & 3)
+        np.testing.assert_array_equal((flags & 4)[2:], (want_flags & 4)[2:])
+        assert flags[0] & 1 and flags[1] & 2  # the two rows placed on their limits

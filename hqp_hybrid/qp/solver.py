@@ -15,7 +15,6 @@ construction (a programming error).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -204,12 +203,11 @@ class HierarchicalSolver:
                 strict,
                 stack,
             )
-            if x is not None:  # (finite) every row's value at x: the levels', then G0's
-                values = np.dot(stack.products, x)
-                v = values[stack.rows.shape[0] :]
-                active, _, beyond = self._sides(v, hard, self._names(problem))
+            if x is not None:  # (finite) the levels' residuals and the hard rows' sides at x
+                residuals, code = self._values(x)
+                active, _, beyond = self._sides(code, self._names(problem))
                 if not beyond:  # (no row leaves its limits)
-                    return self._result(x, "solved", checked, n_levels, active, 0, values)
+                    return self._result(x, "solved", checked, n_levels, active, 0, residuals)
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if native is not None:
@@ -355,30 +353,38 @@ class HierarchicalSolver:
     ) -> QPResult:
         """The result of a cascade (or certified) solution x; remembers its working set (and,
         with ``x_band``, the optimum of a level whose band opened, that optimum's)."""
-        values = None  # every row's value at x (the levels', then G0's), for both uses
+        residuals, code = self._values(x)
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
             self._working_set = self._band_set = None
         else:
             names = self._names(problem)
-            values = np.dot(self._stack.products, x)
-            active, ws, _ = self._sides(values[self._stack.rows.shape[0] :], hard, names)
+            active, ws, _ = self._sides(code, names)
             self._working_set = ws if active else None
             self._band_set = self._working_set
             if x_band is not None:
-                self._band_set = self._sides(np.dot(hard.G0, x_band), hard, names)[1]
+                self._band_set = self._sides(self._values(x_band)[1], names)[1]
         self._last_active = bool(active)
-        return self._result(x, status, checked, solved, active, iterations, values)
+        return self._result(x, status, checked, solved, active, iterations, residuals)
+
+    def _values(self, x: FloatArray) -> tuple[tuple[float, ...], bytes]:
+        """At x, in one compiled pass over the stack (``_certificate.level_values``): each
+        level's ‖A_k x − b_k‖ (0 for a level without rows), and the hard rows' sides: one byte
+        per row of G0, bit 0 at its lower limit (v_i ≤ lo_i + tol (1 + |v_i|), v = G0 x), bit 1
+        at its upper one (v_i ≥ hi_i − tol (1 + |v_i|)), bit 2 when a row at a limit lies
+        beyond it (tol: ``settings.active_tol``)."""
+        stack = self._stack
+        return _certificate.level_values(
+            stack.products, stack.rhs, stack.limits, x, self.n_eq, self.level_rows,
+            self.settings.active_tol,
+        )  # fmt: skip
 
     def _sides(
-        self, v: FloatArray, hard: HardRows, names: tuple[RowName, ...]
+        self, code: bytes, names: tuple[RowName, ...]
     ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
-        """At the row values v = G0 x: the names of the sides at a limit, their working set
-        (None: no row) and whether a row at a limit lies beyond it, exactly: a row is at its
-        lower limit where v_i ≤ lo_i + tol (1 + |v_i|), at its upper one where
-        v_i ≥ hi_i − tol (1 + |v_i|) (compiled: ``_certificate.sides``); made once per pattern
-        of sides and names."""
-        code = _certificate.sides(v, hard.lo0, hard.hi0, self.settings.active_tol)
+        """The sides ``code`` of :meth:`_values` as the names of the sides at a limit, their
+        working set (None: no row) and whether a row at a limit lies beyond it; made once per
+        pattern of sides and names."""
         if names is not self._at_names:
             self._at_names = names
             self._at_cache = {}
@@ -429,30 +435,16 @@ class HierarchicalSolver:
         solved: int,
         active: tuple[str, ...],
         iterations: int,
-        values: FloatArray | None = None,
+        residuals: tuple[float, ...] | None = None,
     ) -> QPResult:
-        """The result of x (None: none); ``values``: the stack's products at x, if made."""
+        """The result of x (None: none); ``residuals``: the levels' at x, if made."""
         if x is None or checked.bad is not None:
             residuals = self._nan_residuals
-        else:
-            residuals = self._residuals(x, values)
+        elif residuals is None:
+            residuals = self._values(x)[0]
         # (x, ok, status, level_residuals, levels_solved, active, iterations, backend)
         ok = x is not None
         return QPResult(x, ok, status, residuals, solved, active, iterations, self.backend)
-
-    def _residuals(self, x: FloatArray, values: FloatArray | None) -> tuple[float, ...]:
-        """‖A_k x − b_k‖ of each level (0 for a level without rows), from one product with
-        the stacked rows (:class:`~hqp_hybrid.qp.guards.Stack`, filled for this solve), or
-        from ``values``, the stack's products at x."""
-        stack = self._stack
-        rows = stack.rows
-        r = np.dot(rows, x) if values is None else values[: rows.shape[0]]
-        r = (r - stack.rhs).tolist()  # a few dozen rows: plain floats from here
-        out = [0.0] * len(self.level_rows)
-        for k in stack.live:
-            start = stack.starts[k]
-            out[k] = math.hypot(*r[start : start + self.level_rows[k]])
-        return tuple(out)
 
 
 def _flat(spans: list[tuple[int, int]]) -> list[int]:
