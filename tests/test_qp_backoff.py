@@ -204,3 +204,48 @@ def test_a_backoff_outside_zero_one_is_refused(backoff):
     )
     with pytest.raises(ValueError, match="backoff must lie in"):
         HierarchicalSolver(3, [1, 1, 3]).solve(prob)
+
+
+def test_the_band_checked_once_is_the_band_checked_each_time():
+    """The solver checks the band level once while the levels are the same objects and the
+    band level's matrix is read-only: the answers of a sequence of ticks with the same levels
+    (new targets, limits and a coefficient of 2 on the scale) equal a fresh solver's on each;
+    a matrix that stays writable is checked every tick (a change to it is seen); a lower
+    bound of the scale that turns infinite is refused on that very tick."""
+    rng = np.random.default_rng(5)
+    n = 5
+    scale = np.zeros((1, n))
+    scale[0, -1] = 2.0
+    scale.flags.writeable = False
+    A1, A3 = rng.normal(size=(2, n)), rng.normal(size=(n, n)) + 3.0 * np.eye(n)
+    b1, b3, b_s = np.zeros(2), np.zeros(n), np.array([2.0])
+    C, l, u = rng.normal(size=(8, n)), np.zeros(8), np.zeros(8)  # noqa: E741
+    lb, ub = np.full(n, -10.0), np.full(n, 10.0)
+    lb[-1], ub[-1] = 0.0, 1.0
+    levels = [Level("motion", A1, b1), Level("scale", scale, b_s, backoff=BACKOFF),
+              Level("posture", A3, b3)]  # fmt: skip
+    prob = Problem(levels=levels, C=C, l=l, u=u, lb=lb, ub=ub)
+    solver = HierarchicalSolver(n, [2, 1, n], n_ineq=8)
+    shorts = 0
+    for _ in range(30):  # new numbers in the same arrays, as the controller's formulation does
+        case = random_case(rng)
+        b1[:], b3[:], b_s[0] = case[1], case[3], rng.uniform(1.5, 2.0)
+        A1[:], A3[:], C[:], l[:], u[:] = case[0], case[2], case[4], case[5], case[6]
+        res = solver.solve(prob)
+        ref = HierarchicalSolver(n, [2, 1, n], n_ineq=8).solve(prob)
+        assert res.ok and ref.ok
+        np.testing.assert_allclose(res.x, ref.x, rtol=1e-9, atol=1e-9)
+        shorts += res.x[-1] < b_s[0] / 2.0 - 1e-6
+    assert shorts >= 10, f"the scale was short on {shorts} ticks only"
+    assert solver._band_of is not None and solver._band_of[1][0] == 1  # (the band, kept)
+    # a writable band matrix: checked on every tick, so a change to it is refused at once
+    writable = scale.copy()
+    prob_w = Problem(levels=[levels[0], Level("scale", writable, b_s, backoff=BACKOFF),
+                             levels[2]], C=C, l=l, u=u, lb=lb, ub=ub)  # fmt: skip
+    assert solver.solve(prob_w).ok
+    writable[0, 0] = 1.0  # two variables: no longer a band level
+    with pytest.raises(ValueError, match="backoff"):
+        solver.solve(prob_w)
+    lb[-1] = -np.inf
+    with pytest.raises(ValueError, match="finite lower bound"):
+        solver.solve(prob)

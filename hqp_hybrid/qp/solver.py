@@ -15,6 +15,8 @@ construction (a programming error).
 
 from __future__ import annotations
 
+import math
+import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -45,7 +47,7 @@ from hqp_hybrid.qp.guards import (
     validate,
 )
 from hqp_hybrid.qp.native import AT_LIMIT, NativeHierarchy
-from hqp_hybrid.qp.problem import FloatArray, Problem, QPResult, RowName
+from hqp_hybrid.qp.problem import FloatArray, Level, Problem, QPResult, RowName
 from hqp_hybrid.qp.settings import SolverSettings
 from hqp_hybrid.qp.unconstrained import equality_solution
 from hqp_hybrid.qp.weighted import solve_weighted
@@ -136,6 +138,9 @@ class HierarchicalSolver:
         )
         self._nan_residuals = tuple(float("nan") for _ in self.level_rows)
         self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
+        # the levels whose backoffs were last checked, and their band's (k, j, row, a, backoff)
+        # (k = −1: none), kept while the band level's matrix cannot change (read-only, its own)
+        self._band_of: tuple[tuple[Level, ...], tuple[int, int, int, float, float]] | None = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
         self._default_bounds = tuple(f"x[{i}]" for i in range(self.n_var))
         self._warm: list[FloatArray | None] = [None] * n_slots
@@ -173,7 +178,7 @@ class HierarchicalSolver:
         hard = stack.hard
         ws = self._working_set
         strict = self.priorities == "strict"
-        band = _band(problem, checked, hard) if strict else None
+        band = self._band(problem, checked, hard) if strict else None
         native = self._native
         if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
@@ -411,6 +416,31 @@ class HierarchicalSolver:
             if hard.admits(x, tol) and equality_violation(x, checked.E, checked.e) <= tol:
                 return x
         return None
+
+    def _band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
+        """:func:`_band`, its checks skipped while the levels are the objects last checked
+        (frozen: the same backoffs) and the band level's own matrix is read-only (the same
+        variable and coefficient): then only the target b/a and the variable's lower bound are
+        new (the bound checked finite again)."""
+        levels = problem.levels
+        cached = self._band_of
+        if cached is not None and len(levels) == len(cached[0]):
+            if all(map(operator.is_, levels, cached[0])):
+                k, j, row, a, backoff = cached[1]
+                if k < 0:
+                    return None
+                if math.isfinite(float(hard.lo0[row])):
+                    return Band(k, j, row, float(checked.b[k][0]) / a, backoff)
+        band = _band(problem, checked, hard)
+        self._band_of = None
+        if band is None:
+            self._band_of = (tuple(levels), (-1, 0, 0, 0.0, 0.0))
+        else:
+            A = levels[band.k].A
+            if not A.flags.writeable and A.base is None:
+                a = float(A[0, band.j])
+                self._band_of = (tuple(levels), (band.k, band.j, band.row, a, band.backoff))
+        return band
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
         """The names of the rows of G0 (made again only when the name sequences are other
