@@ -41,6 +41,7 @@ using nb::handle;
 namespace {
 
 constexpr double kRankTol = 1e-10;
+constexpr double kPivotTol = 1e-10;  // an LU pivot at most this (relative): singular
 
 // Copies of a 2-D and a 1-D float64 array (read through numpy's C API: cpp/numpy_views.hpp).
 Mat matrix_of(handle a, const char* name) { return nv::matrix(a, -1, -1, name); }
@@ -432,6 +433,36 @@ nb::bytes sides(handle v_, handle lo_, handle hi_, double tol) {
   return nb::bytes(out.data(), out.size());
 }
 
+// The strict equality-first step on a solver's stack (hqp_hybrid.qp.unconstrained): with S the
+// stacked rows [E; A_1; …; A_L] (``products``' first rows, targets ``rhs``) and D = I on the
+// rows of the last level with rows (``first``, ``rows``), 0 elsewhere, the x of
+//   [ D   S ] [y]   [rhs]
+//   [ Sᵀ  0 ] [x] = [ 0 ]
+// by one LU with partial pivoting, or None when a pivot is at most 1e-10 of the largest (the
+// system is singular: dependent rows or x not determined) or x is not finite.
+nb::object augmented_solution(handle products_, handle rhs_, std::int64_t first,
+                              std::int64_t rows) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const auto r = nv::vector(rhs_, -1, "rhs");
+  const Index N = P.cols(), p = r.size();
+  if (p > P.rows() || first < 0 || rows < 0 || first + rows > p)
+    throw nb::value_error("augmented_solution: the last level's rows lie outside the stack's");
+  Mat K = Mat::Zero(p + N, p + N);
+  for (Index i = first; i < first + rows; ++i) K(i, i) = 1.0;
+  K.topRightCorner(p, N) = P.topRows(p);
+  K.bottomLeftCorner(N, p) = P.topRows(p).transpose();
+  Vec b = Vec::Zero(p + N);
+  b.head(p) = r;
+  const Eigen::PartialPivLU<Mat> lu(K);
+  const Vec pivots = lu.matrixLU().diagonal().cwiseAbs();
+  if (!(pivots.minCoeff() > kPivotTol * pivots.maxCoeff())) return nb::none();
+  const Vec z = lu.solve(b);
+  if (!z.allFinite()) return nb::none();
+  auto [x_obj, x] = nv::new_vector(N);
+  x = z.tail(N);
+  return x_obj;
+}
+
 // One solution x of a solver's stack (see hierarchy_of_stack), in one pass: ‖A_k x − b_k‖ of
 // each level (``level_rows``, after E's ``n_eq`` rows; 0 for a level without rows), and the
 // bytes of sides() of the hard rows' values G0 x.
@@ -466,7 +497,8 @@ nb::tuple level_values(handle products_, handle rhs_, handle limits_, handle x_,
 
 NB_MODULE(_certificate, m) {
   nv::import_numpy();
-  m.doc() = "The working-set certificate of a strict hierarchy (see hqp_hybrid.qp.active_set).";
+  m.doc() = "The exact solves of a strict hierarchy: the working-set certificate (see "
+            "hqp_hybrid.qp.active_set), the equality-first step, a solution's residuals and sides.";
   m.def("certify", &certify, nb::arg("E"), nb::arg("e"), nb::arg("A"), nb::arg("b"),
         nb::arg("G0"), nb::arg("lo"), nb::arg("hi"), nb::arg("rows"), nb::arg("upper"),
         nb::arg("tol"), nb::arg("rounds"),
@@ -487,6 +519,10 @@ NB_MODULE(_certificate, m) {
   m.def("sides", &sides, nb::arg("v"), nb::arg("lo"), nb::arg("hi"), nb::arg("tol"),
         "One byte per row of v: 1 at its lower limit, 2 at its upper one (within tol "
         "(1 + |v|)), 4 beyond a limit it is at.");
+  m.def("augmented_solution", &augmented_solution, nb::arg("products"), nb::arg("rhs"),
+        nb::arg("first"), nb::arg("rows"),
+        "x of the strict equality-first step's augmented system on a solver's stack, or None "
+        "(singular).");
   m.def("level_values", &level_values, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
         nb::arg("x"), nb::arg("n_eq"), nb::arg("level_rows"), nb::arg("tol"),
         "(the levels' residuals ‖A_k x − b_k‖, sides() of the hard rows at x) on a solver's "

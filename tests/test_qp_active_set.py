@@ -506,3 +506,49 @@ def test_level_values_are_the_residuals_and_the_sides_at_x(n_eq):
         np.testing.assert_array_equal(flags & 3, want_flags & 3)
         np.testing.assert_array_equal((flags & 4)[2:], (want_flags & 4)[2:])
         assert flags[0] & 1 and flags[1] & 2  # the two rows placed on their limits
+
+
+def test_the_equality_first_step_is_the_null_space_recursion():
+    """The strict equality-first step on a solver's stack (one compiled LU of the augmented
+    system) against the null-space recursion written out in numpy (lstsq and SVD), with a hard
+    equality and a level without rows; and it declines (None) where the augmented system is
+    singular: levels above the last that cannot all be met (dependent rows), or a last level
+    that leaves x undetermined."""
+    from hqp_hybrid.qp.unconstrained import _augmented_solution
+
+    def recursion(E, e, levels):
+        x, Z = np.linalg.lstsq(E, e, rcond=None)[0], np.eye(N)
+        _, S, Vt = np.linalg.svd(E)
+        Z = Vt[int(np.sum(S > 1e-10 * S[0])) :].T
+        for A, b in levels:
+            AZ = A @ Z
+            x = x + Z @ np.linalg.lstsq(AZ, b - A @ x, rcond=None)[0]
+            _, S, Vt = np.linalg.svd(AZ)
+            Z = Z @ Vt[int(np.sum(S > 1e-10 * S[0])) :].T
+        return x
+
+    rng = np.random.default_rng(13)
+    rows = (1, 0, 3, N)
+    for _ in range(40):
+        levels = [(rng.normal(size=(r, N)), rng.normal(size=r)) for r in rows]
+        E, e = rng.normal(size=(1, N)), rng.normal(size=1)
+        prob = Problem(levels=[Level(f"L{k}", A, b) for k, (A, b) in enumerate(levels)], E=E, e=e)
+        stack = Stack(N, rows, 1, 0)
+        assert validate(prob, N, rows, 1, 0, stack).bad is None
+        x = _augmented_solution(stack)
+        want = recursion(E, e, [lv for lv in levels if lv[0].shape[0]])
+        np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-9)
+    # dependent rows above the last level: E repeated in level 0
+    full = Level("L1", rng.normal(size=(N, N)), e.repeat(N))
+    dependent = Problem(levels=[Level("L0", E, e), full], E=E, e=e)
+    stack = Stack(N, (1, N), 1, 0)
+    assert validate(dependent, N, (1, N), 1, 0, stack).bad is None
+    assert _augmented_solution(stack) is None
+    # the last level leaves x undetermined (rank 2 of N)
+    thin = rng.normal(size=(2, N))
+    loose = Problem(
+        levels=[Level("L0", rng.normal(size=(1, N)), e), Level("L1", thin, e.repeat(2))]
+    )
+    stack = Stack(N, (1, 2), 0, 0)
+    assert validate(loose, N, (1, 2), 0, 0, stack).bad is None
+    assert _augmented_solution(stack) is None

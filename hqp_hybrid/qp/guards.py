@@ -185,8 +185,9 @@ class Stack:
 
     One flat array holds the stacked rows ``[E; A_1; …; A_L]``, the hard rows ``G0 = [C; I]``
     (see :class:`HardRows`) right below them, and the targets ``[e; b_1; …; b_L]``, so that
-    one reduction tells whether every matrix and target is finite, the unconstrained step
-    reads the stacked rows as they are, and one product gives every row's value at a point.
+    the compiled steps (the guard's copy, the equality-first step, the certificate, a
+    solution's residuals and sides) read three arrays, and one product gives every row's
+    value at a point.
     The limits ``[l, lb; u, ub]`` are one (2, p + N) array. Every view below is refilled by
     each :func:`validate` given this stack.
 
@@ -198,7 +199,6 @@ class Stack:
 
     Attributes:
         data: The flat array (the identity block of G0 and N zeros included: finite).
-        ones: As many ones (``data``'s sum is one product).
         rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
         products: ``[rows; G0]``, one matrix.
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
@@ -207,10 +207,6 @@ class Stack:
         shapes: The shapes of each level's A and b.
         slots: Per level: those two shapes, then its views A_k and b_k.
         hard_shapes: The shapes of e, E and C, then of l (and u) and lb (and ub).
-        augmented, augmented_rhs: ``[[D, S], [Sᵀ, 0]]`` and ``[rhs; 0]`` (a view of
-            ``data``) with S = ``rows`` and D = I on the rows of the last level with rows, 0
-            on the others (the strict equality-first step,
-            :func:`~hqp_hybrid.qp.unconstrained.kkt_solution`, writes S in).
         G0, limits, row_norms: The hard rows, their limits and norms.
         hard: The :class:`HardRows` of these three.
     """
@@ -221,8 +217,6 @@ class Stack:
         "G0",
         "_checked",
         "_weights",
-        "augmented",
-        "augmented_rhs",
         "b",
         "data",
         "e",
@@ -234,7 +228,6 @@ class Stack:
         "n_eq",
         "n_ineq",
         "n_var",
-        "ones",
         "products",
         "rhs",
         "row_norms",
@@ -250,14 +243,11 @@ class Stack:
         n_rows = n_eq + sum(self.level_rows)
         m = n_ineq + n_var
         end_g0 = (n_rows + m) * n_var
-        # (then N zeros: [rhs; 0] is the augmented system's right-hand side as it is)
-        self.data = np.zeros(end_g0 + n_rows + n_var)
+        self.data = np.zeros(end_g0 + n_rows)
         self.products = self.data[:end_g0].reshape(n_rows + m, n_var)
         self.rows = self.products[:n_rows]
         self.G0 = self.products[n_rows:]
         self.rhs = self.data[end_g0 : end_g0 + n_rows]
-        self.augmented_rhs = self.data[end_g0:]
-        self.ones = np.ones(self.data.shape[0])
         self.G0[n_ineq:] = np.eye(n_var)
         self.limits = np.empty((2, m))
         self.row_norms = np.ones(m)
@@ -279,13 +269,6 @@ class Stack:
         self.hard_shapes = (((n_eq,), (n_eq, n_var), (n_ineq, n_var)), ((n_ineq,), (n_var,)))
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         self._checked: Checked | None = None
-        # the strict equality-first step's augmented system (its constant blocks made here)
-        self.augmented = np.zeros((n_rows + n_var, n_rows + n_var))
-        if self.live:
-            last = self.live[-1]
-            first = starts[last]
-            for i in range(first, first + self.level_rows[last]):
-                self.augmented[i, i] = 1.0
 
     def checked(self, weights: tuple[float, ...]) -> Checked:
         """The :class:`Checked` of the data in this stack, as views of it (made again only when

@@ -22,6 +22,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
+from hqp_hybrid.qp import _certificate
 from hqp_hybrid.qp.guards import Stack, finite
 from hqp_hybrid.qp.linalg import rank, svd
 from hqp_hybrid.qp.problem import FloatArray
@@ -109,15 +110,15 @@ def kkt_solution(
 
 
 def _augmented_solution(stack: Stack) -> FloatArray | None:
-    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form."""
+    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form (one
+    compiled LU with partial pivoting, ``_certificate.augmented_solution``: the same test of
+    its pivots as :func:`_solve`)."""
     if not stack.live:
         return None
-    K = stack.augmented
-    S = stack.rows
-    p = S.shape[0]
-    K[:p, p:] = S
-    K[p:, :p] = S.T
-    return _solve(K, stack.augmented_rhs, p)
+    last = stack.live[-1]
+    return _certificate.augmented_solution(
+        stack.products, stack.rhs, stack.starts[last], stack.level_rows[last]
+    )
 
 
 def _solve(K: FloatArray, rhs: FloatArray, skip: int) -> FloatArray | None:
