@@ -387,7 +387,7 @@ class HierarchicalSolver:
     def _sides(
         self, code: bytes, names: tuple[RowName, ...]
     ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
-        """The sides ``code`` of :meth:`_values` as the names of the sides at a limit, their
+        """The sides ``code`` of ``_values`` as the names of the sides at a limit, their
         working set (None: no row) and whether a row at a limit lies beyond it; made once per
         pattern of sides and names."""
         if names is not self._at_names:
@@ -418,7 +418,7 @@ class HierarchicalSolver:
         return None
 
     def _band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
-        """:func:`_band`, its checks skipped while the levels are the objects last checked
+        """The module's ``_band``, its checks skipped while the levels are the objects last checked
         (frozen: the same backoffs) and the band level's own matrix is read-only (the same
         variable and coefficient): then only the target b/a and the variable's lower bound are
         new (the bound checked finite again)."""

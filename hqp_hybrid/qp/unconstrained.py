@@ -112,7 +112,7 @@ def kkt_solution(
 def _augmented_solution(stack: Stack) -> FloatArray | None:
     """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form (one
     compiled LU with partial pivoting, ``_certificate.augmented_solution``: the same test of
-    its pivots as :func:`_solve`)."""
+    its pivots as ``_solve``)."""
     if not stack.live:
         return None
     last = stack.live[-1]
