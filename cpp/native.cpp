@@ -117,7 +117,6 @@ void equalize(double* A, Index r, Index n, double* lo, double* hi) {
     const double disc = std::sqrt(qb * qb - 4.0 * qa * qc);
     const double q = -0.5 * (qb + std::copysign(disc, qb));
     const double x = qc / q;
-    (void)qa;
     const double cs = 1.0 / std::sqrt(1.0 + x * x), sn = x * cs;
     double row_i = 0.0, row_j = 0.0;
     for (Index c = 0; c < n; ++c) {

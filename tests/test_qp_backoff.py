@@ -249,3 +249,19 @@ def test_the_band_checked_once_is_the_band_checked_each_time():
     lb[-1] = -np.inf
     with pytest.raises(ValueError, match="finite lower bound"):
         solver.solve(prob)
+
+
+def test_a_band_level_given_as_lists_is_solved_and_checked_every_tick():
+    """A band level whose matrix is a list (converted by the guard's full path) is solved like
+    the array, tick after tick, and not kept as checked (its caller may change it)."""
+    band = Level("s", [[0.0, 0.0, 1.0]], [1.0], backoff=0.5)
+    levels = [Level("m", [[1.0, 1.0, -2.0]], [0.0]), band, Level("p", np.eye(3), np.zeros(3))]
+    bounds = dict(lb=np.array([-1.0, -1.0, 0.0]), ub=np.array([1.0, 1.0, 0.5]))
+    as_arrays = [Level(lv.name, np.asarray(lv.A, float), np.asarray(lv.b, float), lv.weight,
+                       lv.backoff) for lv in levels]  # fmt: skip
+    want = HierarchicalSolver(3, [1, 1, 3]).solve(Problem(levels=as_arrays, **bounds))
+    solver = HierarchicalSolver(3, [1, 1, 3])
+    for _ in range(3):
+        res = solver.solve(Problem(levels=levels, **bounds))
+        assert res.ok and np.allclose(res.x, want.x, atol=1e-9)
+        assert solver._band_of is None

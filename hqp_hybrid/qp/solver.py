@@ -437,7 +437,7 @@ class HierarchicalSolver:
             self._band_of = (tuple(levels), (-1, 0, 0, 0.0, 0.0))
         else:
             A = levels[band.k].A
-            if not A.flags.writeable and A.base is None:
+            if type(A) is np.ndarray and not A.flags.writeable and A.base is None:
                 a = float(A[0, band.j])
                 self._band_of = (tuple(levels), (band.k, band.j, band.row, a, band.backoff))
         return band
