@@ -326,3 +326,32 @@ def test_another_daqp_version_goes_through_its_python_call(monkeypatch):
     res = solver.solve(prob)
     assert calls[0] >= 1  # DAQP's Python call ran
     assert res.ok and np.abs(res.x - reference.x).max() <= 1e-9
+
+
+def test_a_daqp_failure_through_the_c_call_gives_no_point():
+    """Infeasible hard rows (x₀ ≤ −1 and x₀ ≥ 1) through DAQP's C entry point: its exit flag is
+    not an optimum's (1 or 2; here 3, a hierarchy stopped early) and no point comes back; the
+    solver then reports the problem infeasible, as the cascade does."""
+    import daqp
+
+    from hqp_hybrid.qp import _native
+    from hqp_hybrid.qp.native import c_entry_points
+
+    entry = c_entry_points(daqp)
+    inf = np.inf
+    matrix = np.vstack([[1.0, 0.0], [1.0, 0.0], np.eye(2)])  # two hard rows, then x = 0
+    bounds = np.array([[-inf, -inf, -inf, 1.0, 0.0, 0.0], [inf, inf, -1.0, inf, 0.0, 0.0]])
+    sense, breaks = np.zeros(6, np.int32), np.array([4, 6], np.int32)
+    x, flag, _ = _native.quadprog(*entry, matrix, bounds, sense, breaks, 100, 0.0, 1e-8, 1e-8)
+    assert x is None and flag not in (1, 2)
+    prob = Problem(
+        levels=[Level("L0", np.eye(2), np.zeros(2))],
+        C=np.array([[1.0, 0.0], [1.0, 0.0]]),
+        l=np.array([-inf, 1.0]),
+        u=np.array([-1.0, inf]),
+    )
+    native = HierarchicalSolver(2, [2], n_ineq=2).solve(prob)
+    cascade = HierarchicalSolver(2, [2], n_ineq=2, settings=SolverSettings(native=False)).solve(
+        prob
+    )
+    assert not native.ok and native.status == cascade.status == "infeasible"
