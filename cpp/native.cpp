@@ -23,7 +23,6 @@
 
 #include <cmath>
 #include <cstdint>
-#include <string>
 #include <vector>
 
 namespace nb = nanobind;
@@ -67,24 +66,6 @@ struct DAQPResult {
 
 using Quadprog = void (*)(DAQPResult*, DAQPProblem*, DAQPSettings*);
 using Defaults = void (*)(DAQPSettings*);
-
-// A writable C-contiguous array of numpy type `type` behind `obj` with `size` entries in all.
-template <class T>
-T* writable(handle obj, int type, Index size, const char* name) {
-  PyObject* o = obj.ptr();
-  if (!PyArray_Check(o)) throw nb::type_error((std::string(name) + " must be an array").c_str());
-  PyArrayObject* a = reinterpret_cast<PyArrayObject*>(o);
-  if (PyArray_TYPE(a) != type || !PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISWRITEABLE(a) ||
-      PyArray_ITEMSIZE(a) != static_cast<npy_intp>(sizeof(T)))
-    throw nb::type_error(
-        (std::string(name) + " must be a writable C-contiguous array of the expected dtype")
-            .c_str());
-  if (static_cast<Index>(PyArray_SIZE(a)) != size)
-    throw nb::value_error((std::string(name) + " must have " + std::to_string(size) +
-                           " entries, got " + std::to_string(PyArray_SIZE(a)))
-                              .c_str());
-  return static_cast<T*>(PyArray_DATA(a));
-}
 
 // Turns the r rows of A (row-major, n columns, contiguous) and their targets lo = hi (the same
 // values, two arrays) to rows of one norm (see the file's comment).
@@ -154,8 +135,8 @@ void fill(handle products_, handle rhs_, handle limits_, std::int64_t n_eq, std:
   const auto rhs = nv::vector(rhs_, n_rows, "rhs");
   const auto L = nv::matrix(limits_, 2, p + n, "limits");
   const Index rows = k + p + m + n, all = n + rows;
-  double* M = writable<double>(matrix_, NPY_DOUBLE, rows * n, "matrix");
-  double* B = writable<double>(bounds_, NPY_DOUBLE, 2 * all, "bounds");
+  double* M = nv::out_data(matrix_, rows * n, "matrix");
+  double* B = nv::out_data(bounds_, 2 * all, "bounds");
   double *lo = B, *hi = B + all;
   auto copy_row = [&](Index from, Index to) {
     for (Index c = 0; c < n; ++c) M[to * n + c] = P(from, c);
@@ -190,7 +171,7 @@ nb::object quadprog(std::uintptr_t entry, std::uintptr_t defaults, handle matrix
   const Index n = static_cast<Index>(PyArray_DIMS(a)[1]);
   if (!PyArray_IS_C_CONTIGUOUS(a)) throw nb::type_error("matrix must be C-contiguous");
   if (m != n + rows) throw nb::value_error("sense must have one entry per bound and row");
-  double* B = writable<double>(bounds_, NPY_DOUBLE, 2 * m, "bounds");
+  double* B = nv::out_data(bounds_, 2 * m, "bounds");
   DAQPSettings settings;
   reinterpret_cast<Defaults>(defaults)(&settings);
   settings.iter_limit = iter_limit;

@@ -277,36 +277,17 @@ def test_the_compiled_calls_name_bad_arrays():
             products, rhs, limits, 0, 0, [1], np.zeros((3, n), np.float32), np.zeros((2, 5))
         )
     entry = c_entry_points(daqp)
-    matrix, bounds = np.zeros((3, n)), np.zeros((2, 5))
+
+    def call(sense, entry=entry):
+        matrix, bounds, breaks = np.zeros((3, n)), np.zeros((2, 5)), np.array([3], np.int32)
+        return _native.quadprog(*entry, matrix, bounds, sense, breaks, 10, 0.0, 1e-8, 1e-8)
+
     with pytest.raises(ValueError, match="sense"):
-        _native.quadprog(
-            *entry,
-            matrix,
-            bounds,
-            np.zeros(4, np.int32),
-            np.array([3], np.int32),
-            10,
-            0.0,
-            1e-8,
-            1e-8,
-        )
+        call(np.zeros(4, np.int32))
     with pytest.raises(TypeError, match="sense"):
-        _native.quadprog(
-            *entry, matrix, bounds, np.zeros(5), np.array([3], np.int32), 10, 0.0, 1e-8, 1e-8
-        )
+        call(np.zeros(5))
     with pytest.raises(ValueError, match="entry point"):
-        _native.quadprog(
-            0,
-            0,
-            matrix,
-            bounds,
-            np.zeros(5, np.int32),
-            np.array([3], np.int32),
-            10,
-            0.0,
-            1e-8,
-            1e-8,
-        )
+        call(np.zeros(5, np.int32), entry=(0, 0))
 
 
 def test_another_daqp_version_goes_through_its_python_call(monkeypatch):
