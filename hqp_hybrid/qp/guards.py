@@ -198,15 +198,12 @@ class Stack:
         n_ineq: Rows p of C.
 
     Attributes:
-        data: The flat array (the identity block of G0 and N zeros included: finite).
+        data: The flat array ``[rows; G0; rhs]`` (the identity block of G0 written once).
         rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
         products: ``[rows; G0]``, one matrix.
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
         starts: First row of each level in ``rows``.
         live: The levels with rows.
-        shapes: The shapes of each level's A and b.
-        slots: Per level: those two shapes, then its views A_k and b_k.
-        hard_shapes: The shapes of e, E and C, then of l (and u) and lb (and ub).
         G0, limits, row_norms: The hard rows, their limits and norms.
         hard: The :class:`HardRows` of these three.
     """
@@ -221,7 +218,6 @@ class Stack:
         "data",
         "e",
         "hard",
-        "hard_shapes",
         "level_rows",
         "limits",
         "live",
@@ -232,8 +228,6 @@ class Stack:
         "rhs",
         "row_norms",
         "rows",
-        "shapes",
-        "slots",
         "starts",
     )
 
@@ -261,12 +255,6 @@ class Stack:
         self.A = tuple(self.rows[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
-        self.shapes = tuple(((r, n_var), (r,)) for r in self.level_rows)
-        self.slots = tuple(
-            (a_shape, b_shape, A_k, b_k)
-            for (a_shape, b_shape), A_k, b_k in zip(self.shapes, self.A, self.b, strict=True)
-        )
-        self.hard_shapes = (((n_eq,), (n_eq, n_var), (n_ineq, n_var)), ((n_ineq,), (n_var,)))
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         self._checked: Checked | None = None
 
