@@ -323,6 +323,17 @@ nb::tuple response(handle J_, handle M_, handle M_chol_, handle dJv_, handle tau
   return nb::make_tuple(qdd_obj, f);
 }
 
+// The motion scale's column of a QP's motion level, divided in place by −c with c its norm (1
+// below 1e-9: a negligible reference), so that the scale's variable σ = c s has a unit column;
+// returns c.
+template <class Column>
+double scale_column(Column&& column) {
+  double c = column.norm();
+  if (!(c > 1e-9)) c = 1.0;
+  column /= -c;
+  return c;
+}
+
 // τ_b = h − Jᵀ comp (N·m), QP-D's torque offset: τ(x) = M q̈ − Jᵀ ν f + τ_b (comp = c_t S_p F_c).
 Vec qp_d_offset(const nv::VectorView& h, const nv::MatrixView& J, const nv::VectorView& comp) {
   return h - J.transpose() * comp;
@@ -360,10 +371,7 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
   out.leftCols(n).noalias() = Q.transpose() * J;
   out.col(n_var - 1).noalias() = Q.transpose() * (nv::vector(a_p_, m, "a_p") - damping);
   out.col(n_var).noalias() = Q.transpose() * (damping - dJv);
-  auto column = out.col(n_var - 1).head(rows);
-  double c = column.norm();
-  if (!(c > 1e-9)) c = 1.0;
-  column /= -c;
+  const double c = scale_column(out.col(n_var - 1).head(rows));
   if (!A_post_.is_none()) {
     auto A_post = nv::out_matrix(A_post_, n, n_var, "A_post");
     const auto U = nv::matrix(U_, n, n, "U");
@@ -415,10 +423,7 @@ nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle 
   task.col(n + 2) = task.col(0) + damping - nv::vector(comp_, m, "compensation");
   if (!task.allFinite()) return nb::none();
   out.noalias() = Q.transpose() * task;
-  auto column = out.col(n + 1).head(rows);
-  double c = column.norm();
-  if (!(c > 1e-9)) c = 1.0;
-  column /= -c;
+  const double c = scale_column(out.col(n + 1).head(rows));
   if (!A_post_.is_none()) {
     auto A_post = nv::out_matrix(A_post_, n, n + 1, "A_post");
     A_post.leftCols(n) = -J.transpose() * task.middleCols(1, n);

@@ -79,7 +79,7 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
 
 def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
     """The names of the sides in the masks: at the lower, at the upper limit (the solver's
-    compiled test, ``_certificate.sides``).
+    compiled test, ``_certificate.level_values``).
 
     A :data:`hqp_hybrid.qp.problem.RowName` pair ``(lower, upper)`` reports the side that binds;
     a plain name is reported once whichever side binds. An empty name is never reported (a side

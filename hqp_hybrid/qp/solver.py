@@ -157,7 +157,7 @@ class HierarchicalSolver:
         self._spans_without = tuple(
             _flat(spans[:k] + spans[k + 1 :]) for k in range(len(self.level_rows))
         )
-        # the sides at a limit (``_certificate.sides``' bytes) -> their names, working set and
+        # the sides at a limit (the bytes of :meth:`_values`) -> their names, working set and
         # whether a row lies beyond a limit, for the names in _at_names (the patterns repeat
         # from tick to tick)
         self._at_names: tuple[RowName, ...] | None = None
