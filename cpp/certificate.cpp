@@ -231,6 +231,11 @@ class Hierarchy {
     return Outcome::kCertified;
   }
 
+  // The hard rows G0 and their limits (as given).
+  const Mat& G0() const { return G0_; }
+  const Vec& lo() const { return lo_; }
+  const Vec& hi() const { return hi_; }
+
  private:
   // The equality hierarchy's point with K x = k hard; false if K x = k has no solution or the
   // point is not finite.
@@ -394,8 +399,8 @@ Certified certify_at(handle x0, double at_tol, handle E, handle e, const std::ve
                      const std::vector<handle>& b, handle G0, handle lo, handle hi, double tol,
                      int rounds) {
   Hierarchy hierarchy = hierarchy_of(E, e, A, b, G0, lo, hi);
-  WorkingSet ws = guessed(matrix_of(G0, "G0"), vector_of(x0, "x0"), at_tol, vector_of(lo, "lo"),
-                          vector_of(hi, "hi"));
+  WorkingSet ws = guessed(hierarchy.G0(), vector_of(x0, "x0"), at_tol, hierarchy.lo(),
+                          hierarchy.hi());
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
@@ -405,11 +410,8 @@ Certified certify_at_stack(handle x0, double at_tol, handle products, handle rhs
                            std::int64_t n_eq, const std::vector<std::int64_t>& spans, double tol,
                            int rounds) {
   Hierarchy hierarchy = hierarchy_of_stack(products, rhs, limits, n_eq, spans);
-  const auto P = nv::matrix(products, -1, -1, "products");
-  const Index m = P.rows() - nv::vector(rhs, -1, "rhs").size();
-  const auto L = nv::matrix(limits, 2, m, "limits");
-  WorkingSet ws = guessed(P.bottomRows(m), vector_of(x0, "x0"), at_tol, L.row(0).transpose(),
-                          L.row(1).transpose());
+  WorkingSet ws = guessed(hierarchy.G0(), vector_of(x0, "x0"), at_tol, hierarchy.lo(),
+                          hierarchy.hi());
   return run(hierarchy, std::move(ws), tol, rounds);
 }
 
