@@ -28,13 +28,7 @@ from hqp_hybrid.qp.problem import FloatArray, Problem, RowName
 
 _F64 = np.dtype(np.float64)
 _SUM, _MAX, _MIN = np.add.reduce, np.maximum.reduce, np.minimum.reduce
-_ALL, _LE, _ISFINITE = np.logical_and.reduce, np.less_equal, np.isfinite
-
-
-def finite(arr: FloatArray) -> bool:
-    """Every entry of ``arr`` is finite (an entrywise test: no sum that could overflow or
-    warn)."""
-    return bool(_ALL(_ISFINITE(arr), None))
+_ALL, _LE = np.logical_and.reduce, np.less_equal
 
 
 class HardRows:

@@ -22,8 +22,9 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
+from hqp_hybrid import _validate
 from hqp_hybrid.qp import _certificate
-from hqp_hybrid.qp.guards import Stack, finite
+from hqp_hybrid.qp.guards import Stack
 from hqp_hybrid.qp.linalg import rank, svd
 from hqp_hybrid.qp.problem import FloatArray
 
@@ -175,18 +176,18 @@ def equality_solution(
             x = x + Z @ z
             if Z_next is not None:
                 Z = Z @ Z_next
-        return x if finite(x) else None
+        return x if _validate.finite(x) else None
     rows = [np.sqrt(w) * (Ak @ Z) for Ak, w in zip(A, weights, strict=True) if Ak.shape[0]]
     rhs = [
         np.sqrt(w) * (bk - Ak @ x) for Ak, bk, w in zip(A, b, weights, strict=True) if Ak.shape[0]
     ]
     if not rows or Z.shape[1] == 0:
-        return x if finite(x) else None
+        return x if _validate.finite(x) else None
     out = _lstsq_null(np.vstack(rows), np.concatenate(rhs), False)
     if out is None:
         return None
     x = x + Z @ out[0]
-    return x if finite(x) else None
+    return x if _validate.finite(x) else None
 
 
 def satisfies(
