@@ -33,25 +33,17 @@ inline void import_numpy() {
   if (_import_array() < 0) throw nb::python_error();
 }
 
-// The float64 ndarray behind `obj` with `ndim` dimensions; TypeError naming `name` otherwise.
+// The float64 ndarray behind `obj` with `ndim` dimensions (-1: any); TypeError naming `name`
+// otherwise.
 inline PyArrayObject* float_array(nb::handle obj, int ndim, const char* name) {
   PyObject* o = obj.ptr();
-  if (!PyArray_Check(o) || PyArray_TYPE(reinterpret_cast<PyArrayObject*>(o)) != NPY_DOUBLE ||
-      PyArray_NDIM(reinterpret_cast<PyArrayObject*>(o)) != ndim ||
-      !PyArray_ISALIGNED(reinterpret_cast<PyArrayObject*>(o)))
-    throw nb::type_error((std::string(name) + " must be an aligned float64 array with " +
-                          std::to_string(ndim) + " dimension(s)")
+  PyArrayObject* a = reinterpret_cast<PyArrayObject*>(o);
+  if (!PyArray_Check(o) || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISALIGNED(a) ||
+      (ndim >= 0 && PyArray_NDIM(a) != ndim))
+    throw nb::type_error((std::string(name) + " must be an aligned float64 array" +
+                          (ndim >= 0 ? " with " + std::to_string(ndim) + " dimension(s)" : ""))
                              .c_str());
-  return reinterpret_cast<PyArrayObject*>(o);
-}
-
-// The float64 ndarray behind `obj`, of any number of dimensions; TypeError naming `name`.
-inline PyArrayObject* float_array_any(nb::handle obj, const char* name) {
-  PyObject* o = obj.ptr();
-  if (!PyArray_Check(o) || PyArray_TYPE(reinterpret_cast<PyArrayObject*>(o)) != NPY_DOUBLE ||
-      !PyArray_ISALIGNED(reinterpret_cast<PyArrayObject*>(o)))
-    throw nb::type_error((std::string(name) + " must be an aligned float64 array").c_str());
-  return reinterpret_cast<PyArrayObject*>(o);
+  return a;
 }
 
 inline Index stride_of(PyArrayObject* a, int axis, const char* name) {
@@ -89,7 +81,7 @@ inline MatrixView matrix(nb::handle obj, Index rows, Index cols, const char* nam
 
 // A writable view of a C-contiguous float64 array with `size` entries in all (any shape).
 inline double* out_data(nb::handle obj, Index size, const char* name) {
-  PyArrayObject* a = float_array_any(obj, name);
+  PyArrayObject* a = float_array(obj, -1, name);
   if (!PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISWRITEABLE(a))
     throw nb::type_error((std::string(name) + " must be a writable C-contiguous array").c_str());
   if (static_cast<Index>(PyArray_SIZE(a)) != size)
