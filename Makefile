@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test docs lint bench clean
+.PHONY: demo test docs lint bench map clean
 
 # the compiled certificate (cpp/) is built by the install: a C++17 compiler is needed, CMake and
 # the headers come from the package registry
@@ -28,6 +28,11 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/tick.py
+
+# the binding-limit map (both robots, every cap and frequency, three variants: ≈ 30 min on two
+# cores); MAP_ARGS narrows it, e.g. MAP_ARGS="--robots panda --freqs 1.0"
+map: $(STAMP)
+	MUJOCO_GL=egl $(PY) benchmarks/limits_map.py --out out/limits_map $(MAP_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info docs/api

@@ -35,6 +35,8 @@ POINTS = {
     "xarm7": ((0.30, 0.0, 0.1), (0.38, 0.0, 0.1)),
 }
 VARIANTS = ("qp", "qp+time scaling", "clipped")
+#: The path's nominal duration (s): a 5 cm circle at the cell's frequency, 3 s of sliding.
+DURATION = 3.0
 
 
 def cell_scenario(
@@ -45,26 +47,31 @@ def cell_scenario(
     variant: str,
     rate: float | None = None,
     supervisor: bool = False,
+    joint_limits: bool = False,
 ):
     """The :class:`~hqp_hybrid.sim.Scenario` of one run of the map; ``rate`` adds a torque-rate
     limit (N·m/s) to the controller, ``supervisor`` the :class:`~hqp_hybrid.Supervisor` floor
-    to a QP variant."""
+    to a QP variant, ``joint_limits`` the URDF's joint position and speed limits
+    (:class:`~hqp_hybrid.JointLimits`) to a QP variant (the clipped law has no q̈ rows)."""
     import hqp_hybrid as hh
     from hqp_hybrid.sim import Circle, Scenario
 
     robot = hh.Robot.load(robot_name)
     start = POINTS[robot_name][point]
+    limits: list[hh.Limit] = [] if rate is None else [hh.TorqueRateLimit(rate)]
+    if joint_limits and variant != "clipped":
+        limits.append(hh.JointLimits())
     config = hh.ControllerConfig(
         solver="closed-form" if variant == "clipped" else "qp",
         torque_limits=cap * robot.effort_limit,
-        limits=() if rate is None else (hh.TorqueRateLimit(rate),),
+        limits=tuple(limits),
         supervisor=hh.Supervisor() if supervisor and variant != "clipped" else None,
     )
     return Scenario(
         robot=robot,
         surface=hh.Plane(point=start, normal=(0.0, 0.0, 1.0)),
         path=Circle(radius=0.05, frequency=freq),
-        duration=3.0,
+        duration=DURATION,
         force=10.0,
         friction=0.2,
         controller=config,
@@ -83,6 +90,10 @@ def run_scenario(scenario, out: dict) -> dict:
         return {**out, "error": f"{type(exc).__name__}: {exc}"[:200]}
     m = log.metrics()
     slide = log.mask("slide")
+    # joint speeds against the URDF's limits (the simulator does not enforce them; a real arm
+    # would stop on them): the largest ratio of the run and the time spent above 1
+    speed = np.max(np.abs(log.v) / scenario.robot.velocity_limit, axis=1)
+    dt = float(log.t[1] - log.t[0]) if len(log) > 1 else 0.0
     return {
         **out,
         "force_rms": m.force_rms,
@@ -98,18 +109,26 @@ def run_scenario(scenario, out: dict) -> dict:
         "completed": m.completed,
         "degraded_ticks": m.degraded_ticks,
         "slide_ticks": int(slide.sum()),
+        "max_speed_ratio": float(speed.max()) if speed.size else float("nan"),
+        "over_speed_s": float(np.count_nonzero(speed > 1.0) * dt),
+        "position_limit_steps": int(log.sim.joint_limit_steps),
     }
 
 
 def run_cell(job: tuple) -> dict:
     """One run of the map (in a worker process): (robot, cap, frequency, point, variant), and
-    optionally whether the QP has the supervisor floor."""
+    optionally whether the QP has the supervisor floor and the joint limits."""
     robot_name, cap, freq, point, variant, *rest = job
     supervisor = bool(rest and rest[0])
+    joint_limits = bool(len(rest) > 1 and rest[1]) and variant != "clipped"
     out = dict(robot=robot_name, cap=cap, freq=freq, point=point, variant=variant)
     if supervisor:
         out["supervisor"] = True
-    scenario = cell_scenario(robot_name, cap, freq, point, variant, supervisor=supervisor)
+    if joint_limits:
+        out["joint_limits"] = True
+    scenario = cell_scenario(
+        robot_name, cap, freq, point, variant, supervisor=supervisor, joint_limits=joint_limits
+    )
     return run_scenario(scenario, out)
 
 
@@ -127,6 +146,92 @@ def verdict(qp: dict, clipped: dict) -> str:
     if worse:
         return "lose"
     return "win" if qp["force_rms"] * 1.5 < clipped["force_rms"] else "tie"
+
+
+def timing(scaled: dict) -> str:
+    """Which timing the time-scaled run found feasible: ``"nominal"`` (it completed with the
+    scale at 1 all along the slide and in the nominal time, within a tick and 1 %),
+    ``"slower"`` (it completed, later or with the scale below 1 somewhere) or ``"none"`` (its
+    path was not done when the run's time ran out)."""
+    if not scaled.get("completed"):
+        return "none"
+    nominal = scaled["min_scale"] >= 0.999 and scaled["slide_time"] <= 1.01 * DURATION + 1e-3
+    return "nominal" if nominal else "slower"
+
+
+def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
+    """The map's targets in one cell (``cells``: its rows by variant), each True (met), False
+    (missed) or None (the cell is not of the target's kind):
+
+    - ``not_lost``: the default QP does not lose against the clipped law;
+    - ``nominal_3x``: where clipping is off by more than 0.2 N RMS and the nominal timing is
+      feasible, the default QP's force RMS is at least 3× smaller;
+    - ``slower_held``: where clipping is off by more than 0.2 N RMS and only a slower timing is
+      feasible, the time-scaled QP holds 0.05 N RMS and 0.05 mm from the path with no mode
+      switch beyond touchdown and lift-off;
+    - ``none_reported``: where no timing is feasible, the QP's ticks say so (degraded ticks).
+    """
+    qp, scaled, clipped = (cells.get(v) for v in VARIANTS)
+    out: dict[str, bool | None] = dict.fromkeys(
+        ("not_lost", "nominal_3x", "slower_held", "none_reported")
+    )
+    if qp is None or clipped is None or "error" in qp or "error" in clipped:
+        return out
+    out["not_lost"] = verdict(qp, clipped) != "lose"
+    if scaled is None or "error" in scaled:
+        return out
+    kind, off = timing(scaled), clipped["force_rms"] > 0.2
+    if kind == "nominal" and off:
+        out["nominal_3x"] = 3.0 * qp["force_rms"] <= clipped["force_rms"]
+    elif kind == "slower" and off:
+        out["slower_held"] = (
+            scaled["force_rms"] <= 0.05
+            and scaled["path_rms_mm"] <= 0.05
+            and scaled["mode_switches"] <= 2
+        )
+    elif kind == "none":
+        out["none_reported"] = qp.get("degraded_ticks", 0) > 0
+    return out
+
+
+def targets_table(rows: list[dict]) -> str:
+    """Per robot, how many cells of each kind meet their target (:func:`target_checks`)."""
+    cells: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
+    names = {
+        "not_lost": "default QP not losing",
+        "nominal_3x": "nominal timing, clipped off > 0.2 N: QP 3× better",
+        "slower_held": "only slower timing, clipped off > 0.2 N: 0.05 N, 0.05 mm",
+        "none_reported": "no timing: degradation reported",
+    }
+    robots = sorted({key[0] for key in cells})
+    head = (
+        "| target (cells meeting it, of the cells of its kind) | "
+        + " | ".join(robots)
+        + " |\n|---|"
+        + "---|" * len(robots)
+        + "\n"
+    )
+    lines = []
+    for name, text in names.items():
+        counts = []
+        for robot in robots:
+            checks = [target_checks(c)[name] for key, c in cells.items() if key[0] == robot]
+            kind = [x for x in checks if x is not None]
+            counts.append(f"{sum(kind)} of {len(kind)}")
+        lines.append(f"| {text} | " + " | ".join(counts) + " |")
+    for variant in VARIANTS:  # not a target of the map's own: what a real arm would allow
+        counts = []
+        for robot in robots:
+            runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
+            known = [r for r in runs if "max_speed_ratio" in r]
+            over = sum(r["max_speed_ratio"] > 1.0 for r in known)
+            counts.append(f"{over} of {len(known)}")
+        lines.append(
+            f"| {variant}: runs above the URDF's joint speed limits | " + " | ".join(counts) + " |"
+        )
+    return head + "\n".join(lines) + "\n"
 
 
 def tables(rows: list[dict]) -> str:
@@ -147,9 +252,11 @@ def tables(rows: list[dict]) -> str:
             return "n/a"
         path = r.get("path_rms_mm")
         path_text = "" if path is None else f" ({path:.2f})"
+        speed = r.get("max_speed_ratio", 0.0)
+        speed_text = f" / v {speed:.1f}×" if speed > 1.0 else ""
         return (
             f"{r['force_rms']:.3f} N / {r['max_fn']:.1f} N / {r['tangential_rms_mm']:.2f}"
-            f"{path_text} mm / {r['mode_switches']}"
+            f"{path_text} mm / {r['mode_switches']}{speed_text}"
         )
 
     lines = []
@@ -230,6 +337,11 @@ def main() -> None:
     ap.add_argument(
         "--supervisor", action="store_true", help="the QP variants with the Supervisor floor on"
     )
+    ap.add_argument(
+        "--joint-limits",
+        action="store_true",
+        help="the QP variants with the URDF's joint position and speed limits (JointLimits)",
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="out/limits_map", help="output prefix")
     ap.add_argument("--replot", metavar="JSONL", help="only redo the table and figure of a run")
@@ -238,17 +350,18 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.replot:
         rows = [json.loads(line) for line in Path(args.replot).read_text().splitlines()]
-        Path(f"{out}.md").write_text(tables(rows))
+        Path(f"{out}.md").write_text(tables(rows) + "\n" + targets_table(rows))
         heatmap(rows, Path(f"{out}.png"))
         return
     jobs = [
-        (*job, args.supervisor)
+        (*job, args.supervisor, args.joint_limits)
         for job in itertools.product(args.robots, args.caps, args.freqs, args.points, args.variants)
     ]
     rows = run_jobs(run_cell, jobs, args.jobs, Path(f"{out}.jsonl"))
-    Path(f"{out}.md").write_text(tables(rows))
+    text = tables(rows) + "\n" + targets_table(rows)
+    Path(f"{out}.md").write_text(text)
     heatmap(rows, Path(f"{out}.png"))
-    print(tables(rows))
+    print(text)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,119 @@
+"""The binding-limit map's rules (``benchmarks/limits_map.py``): the verdict of a cell, the
+timing a time-scaled run found, and the targets each cell is held to, on rows made by hand at
+either side of every threshold (no simulation)."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import load_script
+
+lm = load_script("benchmarks/limits_map.py", "benchmark_limits_map_rules")
+
+
+def row(**kw: float | bool | int) -> dict:
+    """A map row: a clean run unless ``kw`` says otherwise."""
+    base = dict(
+        force_rms=1.0,
+        max_fn=20.0,
+        tangential_rms_mm=1.0,
+        path_rms_mm=1.0,
+        mode_switches=2,
+        min_scale=1.0,
+        slide_time=3.0,
+        completed=True,
+        degraded_ticks=0,
+    )
+    return {**base, **kw}
+
+
+CLIPPED = row()
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        ({}, "tie"),
+        # each measure 10 % plus its floor worse than clipped's is a loss; just inside, a tie
+        ({"force_rms": 1.1 + 0.05 + 1e-9}, "lose"),
+        ({"force_rms": 1.1 + 0.05 - 1e-9}, "tie"),
+        ({"max_fn": 22.0 + 0.5 + 1e-9}, "lose"),
+        ({"max_fn": 22.0 + 0.5 - 1e-9}, "tie"),
+        ({"tangential_rms_mm": 1.1 + 0.05 + 1e-9}, "lose"),
+        ({"tangential_rms_mm": 1.1 + 0.05 - 1e-9}, "tie"),
+        # mode switches: more than max(2, clipped's)
+        ({"mode_switches": 3}, "lose"),
+        # a win needs a 1.5× smaller force RMS and nothing worse
+        ({"force_rms": 1.0 / 1.5 - 1e-9}, "win"),
+        ({"force_rms": 1.0 / 1.5 + 1e-9}, "tie"),
+        ({"force_rms": 0.1, "mode_switches": 3}, "lose"),
+        ({"error": "IKFailed"}, "n/a"),
+    ],
+)
+def test_verdict_thresholds(change: dict, expected: str) -> None:
+    assert lm.verdict(row(**change), CLIPPED) == expected
+
+
+def test_verdict_allows_as_many_switches_as_clipping() -> None:
+    clipped = row(mode_switches=6)
+    assert lm.verdict(row(mode_switches=6), clipped) == "tie"
+    assert lm.verdict(row(mode_switches=7), clipped) == "lose"
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        ({}, "nominal"),
+        ({"slide_time": 3.0 * 1.01 + 1e-3 + 1e-6}, "slower"),
+        ({"min_scale": 0.99}, "slower"),
+        ({"completed": False}, "none"),
+        ({"completed": False, "slide_time": 20.05, "min_scale": 0.0}, "none"),
+    ],
+)
+def test_timing(change: dict, expected: str) -> None:
+    assert lm.timing(row(**change)) == expected
+
+
+def cell(qp: dict, scaled: dict, clipped: dict) -> dict[str, dict]:
+    return {"qp": qp, "qp+time scaling": scaled, "clipped": clipped}
+
+
+def test_a_cell_is_held_to_the_target_of_its_kind() -> None:
+    off = row(force_rms=0.9)  # clipping off by more than 0.2 N
+    # nominal timing: the QP must be 3× better than clipping
+    checks = lm.target_checks(cell(row(force_rms=0.3), row(force_rms=0.3), off))
+    assert checks == {
+        "not_lost": True,
+        "nominal_3x": True,
+        "slower_held": None,
+        "none_reported": None,
+    }
+    assert not lm.target_checks(cell(row(force_rms=0.31), row(), off))["nominal_3x"]
+    # clipping within 0.2 N: no such target
+    assert lm.target_checks(cell(row(), row(), row(force_rms=0.2)))["nominal_3x"] is None
+    # only a slower timing: the time-scaled run must hold 0.05 N, 0.05 mm, 2 switches
+    held = row(force_rms=0.05, path_rms_mm=0.05, slide_time=5.0, min_scale=0.4)
+    checks = lm.target_checks(cell(row(force_rms=0.1), held, off))
+    assert checks["slower_held"] and checks["nominal_3x"] is None
+    for miss in ({"force_rms": 0.051}, {"path_rms_mm": 0.051}, {"mode_switches": 3}):
+        assert not lm.target_checks(cell(row(), {**held, **miss}, off))["slower_held"], miss
+    # no timing: the QP's ticks must say so
+    none = row(completed=False, min_scale=0.0, slide_time=20.05)
+    assert not lm.target_checks(cell(row(), none, off))["none_reported"]
+    checks = lm.target_checks(cell(row(degraded_ticks=12), none, off))
+    assert checks["none_reported"] and checks["slower_held"] is None
+
+
+def test_the_targets_table_counts_cells_per_robot() -> None:
+    rows = []
+    for robot, (qp_rms, scaled_path) in {"panda": (0.1, 0.01), "xarm7": (2.0, 0.2)}.items():
+        for freq in (0.5, 1.0):
+            key = dict(robot=robot, cap=0.2, freq=freq, point=0)
+            rows.append({**key, **row(force_rms=qp_rms), "variant": "qp"})
+            scaled = row(force_rms=0.01, path_rms_mm=scaled_path, slide_time=4.0)
+            rows.append({**key, **scaled, "variant": "qp+time scaling"})
+            rows.append({**key, **row(force_rms=1.0), "variant": "clipped"})
+    text = lm.targets_table(rows)
+    lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines()}
+    assert lines["default QP not losing"].endswith("| 2 of 2 | 0 of 2 |")
+    slower = next(v for k, v in lines.items() if k.startswith("only slower"))
+    assert slower.endswith("| 2 of 2 | 0 of 2 |")
