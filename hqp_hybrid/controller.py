@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -189,6 +190,11 @@ class HybridController:
         )
         self._gains = config.resolved_gains()
         self._margin = TorqueMargin(robot, self._gains.km)
+        # the URDF's joint speed limits (rad/s), a joint without one (0 or inf) never flagged
+        self._speed_limit = [
+            lim if math.isfinite(lim) and lim > 0.0 else math.inf
+            for lim in robot.velocity_limit.tolist()
+        ]
         sensing = config.sensing
         self._sensing = None if sensing is None else WrenchConditioner(sensing, config.dt)
         self._continuity = Continuity(
@@ -403,6 +409,9 @@ class HybridController:
                 except _Singular:
                     cmd = self._safe(state, v, "singular")
                 cmd = self._after_control(cmd, cond)
+        # (a NaN speed compares False: the nonfinite_v command is not flagged for it)
+        if any(map(operator.gt, map(abs, v.tolist()), self._speed_limit)):
+            cmd = replace(cmd, flags=(*cmd.flags, "joint_speed"))
         self._tau_prev = cmd.tau
         return cmd
 

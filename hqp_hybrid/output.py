@@ -53,7 +53,9 @@ class Command:
             ``"unknown_face"`` (see :class:`~hqp_hybrid.ContactLossOptions`); the QP's
             ``"release_held"`` (f_n fell below the release level, but free mode could not hold
             the tool off the surface within the limits, or, while pressing, the arm cannot hold
-            its own weight there, ``torque_margin`` < 0: contact mode kept).
+            its own weight there, ``torque_margin`` < 0: contact mode kept); ``"joint_speed"``
+            (some |q̇ᵢ| above the URDF's speed limit of joint i: a real arm would stop on it;
+            the controller keeps these limits only with :class:`~hqp_hybrid.JointLimits`).
     """
 
     tau: np.ndarray

@@ -416,3 +416,31 @@ def test_safe_command_survives_a_reused_input_buffer(panda):
     cmd = ctrl.step(buffer, v, wrench, target)
     assert cmd.fault == "nonfinite_q"
     assert np.all(np.isfinite(cmd.tau))
+
+
+# ---------------------------------------------------------------- joint speed
+@pytest.mark.parametrize("solver", ["qp", "closed-form"])
+def test_a_joint_above_its_urdf_speed_limit_is_flagged(panda, solver):
+    """``joint_speed`` names a tick whose q̇ exceeds the URDF's speed limit of some joint
+    (Panda: 2.175 rad/s on joints 1-4, 2.61 rad/s on 5-7), whichever joint and direction; not
+    just below the limit, nor on a NaN speed (that tick's fault is ``nonfinite_v``)."""
+    surface, x = table_at_tool(panda)
+    limit = np.array([2.175] * 4 + [2.61] * 3)  # the Panda's datasheet, not the model's copy
+    for joint, sign in ((0, 1.0), (3, -1.0), (6, 1.0)):
+        for factor, flagged in ((1.001, True), (0.999, False)):
+            ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+            v = np.zeros(panda.nv)
+            v[joint] = sign * factor * limit[joint]
+            q, v, wrench, target = pressing_tick(panda, x, v=v)
+            cmd = ctrl.step(q, v, wrench, target)
+            assert ("joint_speed" in cmd.flags) == flagged, (joint, factor, cmd.flags)
+    ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+    q, v, wrench, target = pressing_tick(panda, x, v=np.full(panda.nv, np.nan))
+    cmd = ctrl.step(q, v, wrench, target)
+    assert cmd.fault == "nonfinite_v" and "joint_speed" not in cmd.flags
+    # the safe command of a lost wrench is flagged too: the arm is still too fast
+    ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+    v = np.zeros(panda.nv)
+    v[1] = 3.0
+    cmd = ctrl.step(panda.q_home.copy(), v, np.full(6, np.nan), target)
+    assert cmd.fault is not None and "joint_speed" in cmd.flags, (cmd.fault, cmd.flags)
