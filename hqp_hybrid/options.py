@@ -449,6 +449,12 @@ class ControllerConfig:
                     raise InvalidArgument(f"{name} applies to solver='qp' only, not 'closed-form'")
             if isinstance(self.priorities, Weighted) or self.priorities.order != LEVELS:
                 raise InvalidArgument("priorities apply to solver='qp' only, not 'closed-form'")
+            for i, lim in enumerate(limits):
+                if lim.space == "qdd":  # clipping acts on τ alone: q̈ rows would go unkept
+                    raise InvalidArgument(
+                        f"limits[{i}]: {type(lim).__name__} bounds q̈, which the clipped "
+                        "closed form cannot keep: use solver='qp'"
+                    )
         set_("dt", _validate.positive(self.dt, "dt", "s"))
         if self.sensing is not None and self.sensing.hold_time and self.sensing.hold_time < self.dt:
             raise InvalidArgument(

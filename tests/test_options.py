@@ -72,6 +72,11 @@ def test_options_reach_the_tick(panda, setup):
         (dict(solver="closed-form", qp=hh.QPOptions()), ValueError, "qp applies to"),
         (dict(solver="closed-form", priorities="weighted"), ValueError, "priorities"),
         (
+            dict(solver="closed-form", limits=[hh.TorqueRateLimit(1e3), hh.JointLimits()]),
+            ValueError,
+            r"limits\[1\]: JointLimits bounds q̈",
+        ),
+        (
             dict(contact_threshold=2.0, contact=hh.ContactOptions()),
             ValueError,
             "contact_threshold and contact",
