@@ -314,16 +314,34 @@ def heatmap(rows: list[dict], path: Path) -> None:
 
 
 def run_jobs(
-    run: Callable[[tuple], dict], jobs: list[tuple], n_jobs: int, path: Path
+    run: Callable[[tuple], dict],
+    jobs: list[tuple],
+    n_jobs: int,
+    path: Path,
+    resume: bool = False,
 ) -> list[dict]:
     """``run`` over ``jobs`` in ``n_jobs`` worker processes, each row written to ``path`` as a
-    JSON line as soon as it is done (a partial run is still a result)."""
+    JSON line as soon as it is done (a partial run is still a result). ``resume``: keep the
+    rows already in ``path`` and run only the jobs (robot, cap, frequency, point, variant) it
+    does not hold. ``n_jobs`` 0 runs them in this process, one after the other."""
     rows: list[dict] = []
-    with mp.get_context("spawn").Pool(n_jobs) as pool, open(path, "w") as f:
-        for row in pool.imap_unordered(run, jobs):
+    if resume and path.exists():
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        done = {(r["robot"], r["cap"], r["freq"], r["point"], r["variant"]) for r in rows}
+        jobs = [job for job in jobs if tuple(job[:5]) not in done]
+    with open(path, "a" if resume else "w") as f:
+        if n_jobs == 0:
+            results = map(run, jobs)
+        else:
+            pool = mp.get_context("spawn").Pool(n_jobs)
+            results = pool.imap_unordered(run, jobs)
+        for row in results:
             rows.append(row)
             f.write(json.dumps(row) + "\n")
             f.flush()
+        if n_jobs:
+            pool.close()
+            pool.join()
     return rows
 
 
@@ -342,7 +360,10 @@ def main() -> None:
         action="store_true",
         help="the QP variants with the URDF's joint position and speed limits (JointLimits)",
     )
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (0: this one)")
+    ap.add_argument(
+        "--resume", action="store_true", help="keep OUT.jsonl's rows and run only the others"
+    )
     ap.add_argument("--out", default="out/limits_map", help="output prefix")
     ap.add_argument("--replot", metavar="JSONL", help="only redo the table and figure of a run")
     args = ap.parse_args()
@@ -357,7 +378,7 @@ def main() -> None:
         (*job, args.supervisor, args.joint_limits)
         for job in itertools.product(args.robots, args.caps, args.freqs, args.points, args.variants)
     ]
-    rows = run_jobs(run_cell, jobs, args.jobs, Path(f"{out}.jsonl"))
+    rows = run_jobs(run_cell, jobs, args.jobs, Path(f"{out}.jsonl"), args.resume)
     text = tables(rows) + "\n" + targets_table(rows)
     Path(f"{out}.md").write_text(text)
     heatmap(rows, Path(f"{out}.png"))

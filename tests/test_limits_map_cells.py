@@ -154,3 +154,34 @@ def test_the_supervisor_variant_puts_the_floor_on_the_qp_runs_only() -> None:
             assert floor.supervisor is None
         else:
             assert floor.supervisor == hh.Supervisor()
+
+
+def test_the_joint_limits_variant_puts_them_on_the_qp_runs_only() -> None:
+    """``--joint-limits``: JointLimits on both QP variants, never on the clipped law (whose
+    clipping cannot keep q̈ rows, and which refuses them)."""
+    import hqp_hybrid as hh
+
+    for variant in lm.VARIANTS:
+        plain = lm.cell_scenario("panda", 0.22, 1.0, 0, variant).controller
+        joint = lm.cell_scenario("panda", 0.22, 1.0, 0, variant, joint_limits=True).controller
+        assert not any(isinstance(lim, hh.JointLimits) for lim in plain.limits)
+        assert any(isinstance(lim, hh.JointLimits) for lim in joint.limits) == (
+            variant != "clipped"
+        )
+
+
+def test_panda_near_022_1hz_joint_speeds_with_and_without_joint_limits() -> None:
+    """Panda, 0.22×, 1 Hz, near point (the torque-cap example's cell): without joint limits the
+    QP's win runs joints 1 and 3 at up to 2.6× the URDF's 2.175 rad/s (the clipped law at up to
+    2.7×), which a real Panda would stop on; with JointLimits and time scaling the run stays
+    within them and still holds the force and the path (measured: 0.025 N, 0.02 mm from the
+    path, the slide taking 3.7 s instead of 3)."""
+    qp = run("panda", 0.22, 1.0, 0, "qp")
+    assert qp["max_speed_ratio"] > 1.5, qp["max_speed_ratio"]
+    job = ("panda", 0.22, 1.0, 0, "qp+time scaling", False, True)
+    held = lm.run_cell(job)
+    assert held["joint_limits"] and held["completed"]
+    assert held["max_speed_ratio"] <= 1.02, held["max_speed_ratio"]
+    assert held["force_rms"] <= 0.05, held["force_rms"]
+    assert held["path_rms_mm"] <= 0.05, held["path_rms_mm"]
+    assert held["mode_switches"] <= 2, held["mode_switches"]

@@ -117,3 +117,25 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
     assert lines["default QP not losing"].endswith("| 2 of 2 | 0 of 2 |")
     slower = next(v for k, v in lines.items() if k.startswith("only slower"))
     assert slower.endswith("| 2 of 2 | 0 of 2 |")
+
+
+def test_a_resumed_map_runs_only_the_jobs_it_does_not_hold(tmp_path) -> None:
+    """``--resume``: the rows already written are kept, and only the missing jobs are run."""
+    ran: list[tuple] = []
+
+    def fake(job: tuple) -> dict:
+        ran.append(job)
+        robot, cap, freq, point, variant = job[:5]
+        return dict(robot=robot, cap=cap, freq=freq, point=point, variant=variant, n=len(ran))
+
+    jobs = [("panda", 0.2, f, 0, v, False, False) for f in (0.5, 1.0) for v in ("qp", "clipped")]
+    path = tmp_path / "map.jsonl"
+    first = lm.run_jobs(fake, jobs[:3], 0, path)
+    assert len(first) == 3 and len(path.read_text().splitlines()) == 3
+    ran.clear()
+    rows = lm.run_jobs(fake, jobs, 0, path, resume=True)
+    assert ran == [jobs[3]]  # the one job the file did not hold
+    assert len(rows) == 4 and len(path.read_text().splitlines()) == 4
+    ran.clear()
+    assert len(lm.run_jobs(fake, jobs[:1], 0, path)) == 1  # no resume: the file starts again
+    assert len(path.read_text().splitlines()) == 1
