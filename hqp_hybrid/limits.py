@@ -145,8 +145,13 @@ class TorqueRateLimit(Limit):
 class JointLimits(Limit):
     """Joint position and velocity limits of the URDF, as bounds on q̈ (rad/s²).
 
-    Velocity: q̇ + q̈ dt stays within ±v_max next tick. Position: q + q̇ H + ½ q̈ H² stays within
-    [q_min, q_max] over the horizon H. The two are one object because they are not independent:
+    Velocity: q̇ + q̈ H stays within ±v_max (H at least one tick): the speed approaches its
+    limit over H, and a joint beyond it is brought back over H, not within one tick (that asked
+    a capped arm for decelerations of hundreds of rad/s², the QP had no solution and the clipped
+    fallback kept no joint limit at all: the Panda under a 0.22× torque cap ran its joints at up
+    to 2.3× their speed limits with 1198 faulted ticks, against 0.6× and none over H = 20 ms).
+    Position: q + q̇ H + ½ q̈ H² stays within [q_min, q_max] over the horizon H. The two are
+    one object because they are not independent:
     on a joint already beyond a position limit the position rows cannot hold, and that joint
     keeps its velocity rows only (so it can still be brought back). Names ``q_min[i]``,
     ``q_max[i]``, ``v_min[i]``, ``v_max[i]``, whichever is tighter.
@@ -164,7 +169,8 @@ class JointLimits(Limit):
         self._names: dict[tuple[int, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
 
     def sides(self, robot, state, tau_prev, dt) -> Sides:
-        # one compiled call (cpp/kernels.cpp) with numpy's order of operations
+        # one compiled call (cpp/kernels.cpp) with numpy's order of operations; its "dt" is
+        # the velocity rows' horizon
         H = self.horizon
         lo, hi, lo_mask, hi_mask = _kernels.joint_bounds(
             state.q,
@@ -172,7 +178,7 @@ class JointLimits(Limit):
             robot.velocity_limit,
             robot.position_lower,
             robot.position_upper,
-            dt,
+            max(dt, H),
             H,
             H**2,
         )

@@ -367,7 +367,7 @@ def test_solver_failure_is_flagged_and_safe(panda, monkeypatch):
 def test_joint_limits_bind(panda, law):
     """With joint limits on, a joint running into its position limit is braked in time: the q̈
     that the command produces (pinocchio's ABA) keeps q + q̇ H + ½ q̈ H² ≤ q_max over the
-    horizon H and |q̇ + q̈ dt| ≤ v_max; without the rows the same tick would not."""
+    horizon H and |q̇ + q̈ H| ≤ v_max; without the rows the same tick would not."""
     import pinocchio as pin
 
     surface, x = table_at_tool(panda)
@@ -391,7 +391,7 @@ def test_joint_limits_bind(panda, law):
 
     def predicted(tau):
         qdd = pin.aba(panda.model, data, q, v, tau)
-        return q + v * horizon + 0.5 * qdd * horizon**2, v + qdd * ctrl.config.dt
+        return q + v * horizon + 0.5 * qdd * horizon**2, v + qdd * horizon
 
     cmd = ctrl.step(q, v, wrench, target)
     q_h, v_next = predicted(cmd.tau)

@@ -125,8 +125,9 @@ def test_qdd_fits_agrees_with_the_built_problem(panda, law):
 
 def test_joint_limits_sides_match_their_definition(robots):
     """JointLimits' q̈ sides against the definition written out in numpy: velocity rows
-    (±v_max − q̇)/dt, position rows 2 (q_lim − q − q̇ H)/H², the tighter named, velocity only on
-    a joint beyond a position limit; an infinite position limit (a continuous joint) too."""
+    (±v_max − q̇)/H (one tick when H is shorter), position rows 2 (q_lim − q − q̇ H)/H², the
+    tighter named, velocity only on a joint beyond a position limit; an infinite position limit
+    (a continuous joint) too."""
     from types import SimpleNamespace
 
     panda = robots["panda"]
@@ -137,15 +138,17 @@ def test_joint_limits_sides_match_their_definition(robots):
     robot = SimpleNamespace(
         nv=n, velocity_limit=panda.velocity_limit, position_lower=lower, position_upper=upper
     )
-    limit = JointLimits(horizon=H)
     seen_beyond = seen_position = 0
-    for _ in range(300):
+    for trial in range(300):
+        H = 0.02 if trial % 3 else 0.5e-3  # a horizon shorter than the tick: dt
+        limit = JointLimits(horizon=H)
         q = rng.uniform(lower[:6].min() - 0.2, upper[:6].max() + 0.2, n)
         q = np.where(rng.random(n) < 0.7, np.clip(q, lower + 1e-3, upper - 1e-3), q)
         q[6] = rng.normal()
         v = rng.normal(scale=1.5, size=n)
         sides = limit.sides(robot, SimpleNamespace(q=q, v=v), None, dt)
-        v_lo, v_hi = (-robot.velocity_limit - v) / dt, (robot.velocity_limit - v) / dt
+        T_v = max(H, dt)
+        v_lo, v_hi = (-robot.velocity_limit - v) / T_v, (robot.velocity_limit - v) / T_v
         p_lo, p_hi = 2 * (lower - q - v * H) / H**2, 2 * (upper - q - v * H) / H**2
         beyond = np.maximum(v_lo, p_lo) > np.minimum(v_hi, p_hi)
         use_lo, use_hi = (p_lo >= v_lo) & ~beyond, (p_hi <= v_hi) & ~beyond
