@@ -37,6 +37,9 @@ POINTS = {
 VARIANTS = ("qp", "qp+time scaling", "clipped")
 #: The path's nominal duration (s): a 5 cm circle at the cell's frequency, 3 s of sliding.
 DURATION = 3.0
+#: A run is over the URDF's joint speed limits when its largest ratio |q̇ᵢ| / v_max,i exceeds
+#: this (2 % above: the simulated arm overshoots the model's one-step prediction by a little).
+OVER_SPEED = 1.02
 
 
 def cell_scenario(
@@ -195,7 +198,9 @@ def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
 
 
 def targets_table(rows: list[dict]) -> str:
-    """Per robot, how many cells of each kind meet their target (:func:`target_checks`)."""
+    """Per robot, how many cells of each kind meet their target (:func:`target_checks`), and
+    how many runs of each variant went over the URDF's joint speed limits (:data:`OVER_SPEED`;
+    not a target of the map's verdicts, which the simulator would let pass: a real arm stops)."""
     cells: dict[tuple, dict[str, dict]] = {}
     for r in rows:
         cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
@@ -226,10 +231,12 @@ def targets_table(rows: list[dict]) -> str:
         for robot in robots:
             runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
             known = [r for r in runs if "max_speed_ratio" in r]
-            over = sum(r["max_speed_ratio"] > 1.0 for r in known)
+            over = sum(r["max_speed_ratio"] > OVER_SPEED for r in known)
             counts.append(f"{over} of {len(known)}")
         lines.append(
-            f"| {variant}: runs above the URDF's joint speed limits | " + " | ".join(counts) + " |"
+            f"| {variant}: runs over the URDF's joint speed limits (by more than 2 %) | "
+            + " | ".join(counts)
+            + " |"
         )
     return head + "\n".join(lines) + "\n"
 
@@ -253,7 +260,7 @@ def tables(rows: list[dict]) -> str:
         path = r.get("path_rms_mm")
         path_text = "" if path is None else f" ({path:.2f})"
         speed = r.get("max_speed_ratio", 0.0)
-        speed_text = f" / v {speed:.1f}×" if speed > 1.0 else ""
+        speed_text = f" / v {speed:.1f}×" if speed > OVER_SPEED else ""
         return (
             f"{r['force_rms']:.3f} N / {r['max_fn']:.1f} N / {r['tangential_rms_mm']:.2f}"
             f"{path_text} mm / {r['mode_switches']}{speed_text}"

@@ -117,6 +117,16 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
     assert lines["default QP not losing"].endswith("| 2 of 2 | 0 of 2 |")
     slower = next(v for k, v in lines.items() if k.startswith("only slower"))
     assert slower.endswith("| 2 of 2 | 0 of 2 |")
+    # runs without a recorded speed are not counted; 2 % over the limit is not over it
+    speed = next(v for k, v in lines.items() if k.startswith("clipped: runs over"))
+    assert speed.endswith("| 0 of 0 | 0 of 0 |")
+    for r in rows:
+        r["max_speed_ratio"] = 1.02 if r["robot"] == "panda" else 1.021
+    lines = {
+        line.split(" | ")[0].lstrip("| "): line for line in lm.targets_table(rows).splitlines()
+    }
+    speed = next(v for k, v in lines.items() if k.startswith("clipped: runs over"))
+    assert speed.endswith("| 0 of 2 | 2 of 2 |")
 
 
 def test_a_resumed_map_runs_only_the_jobs_it_does_not_hold(tmp_path) -> None:
