@@ -197,6 +197,18 @@ def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
     return out
 
 
+def held(run: dict) -> bool:
+    """Whether ``run`` held the slide as a real arm could: force RMS ≤ 0.05 N, ≤ 0.05 mm from
+    the path, at most 2 mode switches (touchdown and lift-off), within the URDF's joint speed
+    limits (:data:`OVER_SPEED`)."""
+    return (
+        run["force_rms"] <= 0.05
+        and run["path_rms_mm"] <= 0.05
+        and run["mode_switches"] <= 2
+        and run["max_speed_ratio"] <= OVER_SPEED
+    )
+
+
 def targets_table(rows: list[dict]) -> str:
     """Per robot, how many cells of each kind meet their target (:func:`target_checks`), and
     how many runs of each variant went over the URDF's joint speed limits (:data:`OVER_SPEED`;
@@ -226,6 +238,16 @@ def targets_table(rows: list[dict]) -> str:
             kind = [x for x in checks if x is not None]
             counts.append(f"{sum(kind)} of {len(kind)}")
         lines.append(f"| {text} | " + " | ".join(counts) + " |")
+    for variant in VARIANTS:  # what a real arm would run: the slide held, within the limits
+        counts = []
+        for robot in robots:
+            runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
+            known = [r for r in runs if "max_speed_ratio" in r and "error" not in r]
+            counts.append(f"{sum(held(r) for r in known)} of {len(known)}")
+        lines.append(
+            f"| {variant}: runs held within 0.05 N, 0.05 mm from the path and 2 switches, "
+            "within the joint speed limits | " + " | ".join(counts) + " |"
+        )
     for variant in VARIANTS:  # not a target of the map's own: what a real arm would allow
         counts = []
         for robot in robots:

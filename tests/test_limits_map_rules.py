@@ -103,6 +103,19 @@ def test_a_cell_is_held_to_the_target_of_its_kind() -> None:
     assert checks["none_reported"] and checks["slower_held"] is None
 
 
+def test_a_held_run_is_within_every_bound_and_the_speed_limits() -> None:
+    good = row(force_rms=0.05, path_rms_mm=0.05, mode_switches=2, max_speed_ratio=1.02)
+    assert lm.held(good)
+    for miss in (
+        {"force_rms": 0.0501},
+        {"path_rms_mm": 0.0501},
+        {"mode_switches": 3},
+        {"max_speed_ratio": 1.0201},
+        {"force_rms": float("nan")},  # no touchdown
+    ):
+        assert not lm.held({**good, **miss}), miss
+
+
 def test_the_targets_table_counts_cells_per_robot() -> None:
     rows = []
     for robot, (qp_rms, scaled_path) in {"panda": (0.1, 0.01), "xarm7": (2.0, 0.2)}.items():
@@ -122,11 +135,15 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
     assert speed.endswith("| 0 of 0 | 0 of 0 |")
     for r in rows:
         r["max_speed_ratio"] = 1.02 if r["robot"] == "panda" else 1.021
+        r["path_rms_mm"] = min(r["path_rms_mm"], 0.05)
     lines = {
         line.split(" | ")[0].lstrip("| "): line for line in lm.targets_table(rows).splitlines()
     }
     speed = next(v for k, v in lines.items() if k.startswith("clipped: runs over"))
     assert speed.endswith("| 0 of 2 | 2 of 2 |")
+    # held: the time-scaled runs (0.01 N) on both robots but the xArm7's over its speed limits
+    scaled = next(v for k, v in lines.items() if k.startswith("qp+time scaling: runs held"))
+    assert scaled.endswith("| 2 of 2 | 0 of 2 |")
 
 
 def test_a_resumed_map_runs_only_the_jobs_it_does_not_hold(tmp_path) -> None:
