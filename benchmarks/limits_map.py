@@ -197,6 +197,14 @@ def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
     return out
 
 
+def by_cell(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
+    """``rows`` by cell (robot, cap, frequency, point), each cell's rows by variant."""
+    cells: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
+    return cells
+
+
 def held(run: dict) -> bool:
     """Whether ``run`` held the slide as a real arm could: force RMS ≤ 0.05 N, ≤ 0.05 mm from
     the path, at most 2 mode switches (touchdown and lift-off), within the URDF's joint speed
@@ -213,9 +221,7 @@ def targets_table(rows: list[dict]) -> str:
     """Per robot, how many cells of each kind meet their target (:func:`target_checks`), and
     how many runs of each variant went over the URDF's joint speed limits (:data:`OVER_SPEED`;
     not a target of the map's verdicts, which the simulator would let pass: a real arm stops)."""
-    cells: dict[tuple, dict[str, dict]] = {}
-    for r in rows:
-        cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
+    cells = by_cell(rows)
     names = {
         "not_lost": "default QP not losing",
         "nominal_3x": "nominal timing, clipped off > 0.2 N: QP 3× better",
@@ -238,36 +244,28 @@ def targets_table(rows: list[dict]) -> str:
             kind = [x for x in checks if x is not None]
             counts.append(f"{sum(kind)} of {len(kind)}")
         lines.append(f"| {text} | " + " | ".join(counts) + " |")
-    for variant in VARIANTS:  # what a real arm would run: the slide held, within the limits
-        counts = []
-        for robot in robots:
-            runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
-            known = [r for r in runs if "max_speed_ratio" in r and "error" not in r]
-            counts.append(f"{sum(held(r) for r in known)} of {len(known)}")
-        lines.append(
-            f"| {variant}: runs held within 0.05 N, 0.05 mm from the path and 2 switches, "
-            "within the joint speed limits | " + " | ".join(counts) + " |"
-        )
-    for variant in VARIANTS:  # not a target of the map's own: what a real arm would allow
-        counts = []
-        for robot in robots:
-            runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
-            known = [r for r in runs if "max_speed_ratio" in r]
-            over = sum(r["max_speed_ratio"] > OVER_SPEED for r in known)
-            counts.append(f"{over} of {len(known)}")
-        lines.append(
-            f"| {variant}: runs over the URDF's joint speed limits (by more than 2 %) | "
-            + " | ".join(counts)
-            + " |"
-        )
+    # per variant, of its runs with a recorded speed: those a real arm could make that held the
+    # slide, and (not a target of the map's own) those over the speed limits
+    per_variant = (
+        ("runs held within 0.05 N, 0.05 mm from the path and 2 switches, within the joint "
+         "speed limits", held),
+        ("runs over the URDF's joint speed limits (by more than 2 %)",
+         lambda r: r["max_speed_ratio"] > OVER_SPEED),
+    )  # fmt: skip
+    for text, test in per_variant:
+        for variant in VARIANTS:
+            counts = []
+            for robot in robots:
+                runs = [c[variant] for key, c in cells.items() if key[0] == robot and variant in c]
+                known = [r for r in runs if "max_speed_ratio" in r]
+                counts.append(f"{sum(map(test, known))} of {len(known)}")
+            lines.append(f"| {variant}: {text} | " + " | ".join(counts) + " |")
     return head + "\n".join(lines) + "\n"
 
 
 def tables(rows: list[dict]) -> str:
     """The markdown table of ``rows``, a line per cell."""
-    cells: dict[tuple, dict[str, dict]] = {}
-    for r in rows:
-        cells.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
+    cells = by_cell(rows)
     head = (
         "| robot | cap | Hz | point | clipped: F RMS / max f_n / tang. (path) / sw | QP "
         "| QP, time scaled (min s, slide s) | verdict | verdict, time scaled |\n"

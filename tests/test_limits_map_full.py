@@ -34,10 +34,7 @@ def cells(tmp_path_factory) -> dict[tuple, dict[str, dict]]:
         for job in itertools.product(lm.POINTS, lm.CAPS, lm.FREQS, (0, 1), lm.VARIANTS)
     ]
     rows = lm.run_jobs(lm.run_cell, jobs, 2, tmp_path_factory.mktemp("map") / "map.jsonl")
-    out: dict[tuple, dict[str, dict]] = {}
-    for r in rows:
-        out.setdefault((r["robot"], r["cap"], r["freq"], r["point"]), {})[r["variant"]] = r
-    return out
+    return lm.by_cell(rows)
 
 
 @pytest.mark.slow
