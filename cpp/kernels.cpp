@@ -250,11 +250,12 @@ nb::object sos_reset(handle coef, handle state, handle x) {
 }
 
 // Joint position and velocity limits as q̈ bounds (see hqp_hybrid.limits.JointLimits), in
-// numpy's order of operations: v_lo = (−v_max − q̇)/dt, p_lo = 2 (q_min − q − q̇ H)/H², the
-// tighter used unless the joint is beyond its position limit. Returns (lo, hi, lo_mask,
-// hi_mask), bit i of a mask set where joint i uses its position row.
+// numpy's order of operations: v_lo = (−v_max − q̇)/T_v (T_v: the speed rows' horizon),
+// p_lo = 2 (q_min − q − q̇ H)/H², the tighter used unless the joint is beyond its position
+// limit. Returns (lo, hi, lo_mask, hi_mask), bit i of a mask set where joint i uses its
+// position row.
 nb::tuple joint_bounds(handle q_, handle v_, handle v_max_, handle q_min_, handle q_max_,
-                       double dt, double H, double H2) {
+                       double T_v, double H, double H2) {
   const auto q = nv::vector(q_, -1, "q");
   const Index n = q.size();
   if (n > 63) throw nb::value_error("joint_bounds: at most 63 joints");
@@ -266,7 +267,7 @@ nb::tuple joint_bounds(handle q_, handle v_, handle v_max_, handle q_min_, handl
   auto [hi_obj, hi] = nv::new_vector(n);
   std::uint64_t lo_mask = 0, hi_mask = 0;
   for (Index i = 0; i < n; ++i) {
-    const double v_lo = (-v_max[i] - v[i]) / dt, v_hi = (v_max[i] - v[i]) / dt;
+    const double v_lo = (-v_max[i] - v[i]) / T_v, v_hi = (v_max[i] - v[i]) / T_v;
     const double p_lo = 2.0 * (q_min[i] - q[i] - v[i] * H) / H2;
     const double p_hi = 2.0 * (q_max[i] - q[i] - v[i] * H) / H2;
     const bool beyond = std::max(v_lo, p_lo) > std::min(v_hi, p_hi);
@@ -450,7 +451,7 @@ NB_MODULE(_kernels, mod) {
   mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
           "One sample through a cascade of second-order sections (state updated in place).");
   mod.def("joint_bounds", &joint_bounds, nb::arg("q"), nb::arg("v"), nb::arg("v_max"),
-          nb::arg("q_min"), nb::arg("q_max"), nb::arg("dt"), nb::arg("H"), nb::arg("H2"),
+          nb::arg("q_min"), nb::arg("q_max"), nb::arg("T_v"), nb::arg("H"), nb::arg("H2"),
           "(lo, hi, lo_mask, hi_mask): the joint limits' q̈ bounds and which use position.");
   mod.def("response", &response, nb::arg("J"), nb::arg("M"), nb::arg("M_chol").none(),
           nb::arg("dJv"), nb::arg("tau_b"), nb::arg("nu").none(), nb::arg("tau"),

@@ -169,8 +169,8 @@ class JointLimits(Limit):
         self._names: dict[tuple[int, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
 
     def sides(self, robot, state, tau_prev, dt) -> Sides:
-        # one compiled call (cpp/kernels.cpp) with numpy's order of operations; its "dt" is
-        # the velocity rows' horizon
+        # one compiled call (cpp/kernels.cpp) with numpy's order of operations; the speed
+        # rows' horizon is H, at least one tick
         H = self.horizon
         lo, hi, lo_mask, hi_mask = _kernels.joint_bounds(
             state.q,
