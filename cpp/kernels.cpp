@@ -188,6 +188,68 @@ nb::tuple state_products(handle M_, handle J_, handle v_) {
   return nb::make_tuple(M_obj, U_obj, twist_obj);
 }
 
+// Whether every entry of each float64 array in `arrays` is finite (None entries are skipped):
+// the tick's input checks in one call instead of a conversion to floats per array.
+bool all_finite(nb::args arrays) {
+  for (handle obj : arrays) {
+    if (obj.is_none()) continue;
+    PyArrayObject* a = nv::float_array(obj, -1, "array");
+    PyArrayObject* c = PyArray_GETCONTIGUOUS(a);  // a new reference (a copy when strided)
+    if (c == nullptr) throw nb::python_error();
+    const double* data = static_cast<const double*>(PyArray_DATA(c));
+    const npy_intp n = PyArray_SIZE(c);
+    bool ok = true;
+    for (npy_intp i = 0; i < n && ok; ++i) ok = std::isfinite(data[i]);
+    Py_DECREF(c);
+    if (!ok) return false;
+  }
+  return true;
+}
+
+// Whether (q, v) follows the previous tick: max |q − predicted| ≤ tolerance, with `has` whether
+// there is a previous tick; writes q + v dt into predicted (the next tick's prediction). A NaN
+// anywhere makes the answer False.
+bool continuity(handle q_, handle v_, handle predicted_, bool has, double dt, double tolerance) {
+  const auto q = nv::vector(q_, -1, "q");
+  const Index n = q.size();
+  const auto v = nv::vector(v_, n, "v");
+  auto predicted = nv::out_vector(predicted_, n, "predicted");
+  bool ok = has;
+  for (Index i = 0; i < n; ++i) {
+    ok = ok && std::abs(q[i] - predicted[i]) <= tolerance;
+    predicted[i] = q[i] + v[i] * dt;
+  }
+  return ok;
+}
+
+// min over joints of 1 − |gᵢ| / τ_max,i (hqp_hybrid.margin.gravity_margin).
+double gravity_margin(handle g_, handle limits_) {
+  const auto g = nv::vector(g_, -1, "g");
+  const auto limits = nv::vector(limits_, g.size(), "limits");
+  double worst = -INFINITY;
+  for (Index i = 0; i < g.size(); ++i) worst = std::max(worst, std::abs(g[i]) / limits[i]);
+  return 1.0 - worst;
+}
+
+// The names of the levels (objects with .name, .A, .b) whose residual (residuals[name]) exceeds
+// ‖A x_ref − b‖ by more than 1e-6 (1 + ‖b‖) (hqp_hybrid.formulation.base.TickProblem
+// .short_levels); a level met to 1e-6 is never short, whatever ‖b‖ is.
+nb::tuple short_levels(nb::sequence levels, nb::dict residuals, handle x_ref_) {
+  const auto x_ref = nv::vector(x_ref_, -1, "x_ref");
+  nb::list short_names;
+  for (handle level : levels) {
+    nb::object name = level.attr("name");
+    const double r = nb::cast<double>(residuals[name]);
+    if (!(r > 1e-6)) continue;
+    const nb::object a_obj = level.attr("A"), b_obj = level.attr("b");  // alive while viewed
+    const auto a = nv::matrix(a_obj, -1, x_ref.size(), "A");
+    const auto b = nv::vector(b_obj, a.rows(), "b");
+    const double tol = 1e-6 * (1.0 + b.norm());
+    if (r > tol && r > (a * x_ref - b).norm() + tol) short_names.append(name);
+  }
+  return nb::tuple(short_names);
+}
+
 // One second-order section's coefficients (a0 = 1).
 struct Section {
   double b0, b1, b2, a1, a2;
@@ -448,6 +510,15 @@ NB_MODULE(_kernels, mod) {
   mod.doc() = "The arithmetic of one control tick (see hqp_hybrid.state, .laws, .sensing).";
   mod.def("state_products", &state_products, nb::arg("M"), nb::arg("J"), nb::arg("v"),
           "(M copied, its upper Cholesky factor or None, J v) of one state.");
+  mod.def("all_finite", &all_finite,
+          "Whether every entry of the float64 arrays given is finite (None skipped).");
+  mod.def("continuity", &continuity, nb::arg("q"), nb::arg("v"), nb::arg("predicted"),
+          nb::arg("has"), nb::arg("dt"), nb::arg("tolerance"),
+          "Whether q is within tolerance of predicted (and has); predicted = q + v dt after.");
+  mod.def("gravity_margin", &gravity_margin, nb::arg("g"), nb::arg("limits"),
+          "min over joints of 1 - |g_i| / limits_i.");
+  mod.def("short_levels", &short_levels, nb::arg("levels"), nb::arg("residuals"),
+          nb::arg("x_ref"), "Names of the levels whose residual exceeds the one at x_ref.");
   mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
           "One sample through a cascade of second-order sections (state updated in place).");
   mod.def("joint_bounds", &joint_bounds, nb::arg("q"), nb::arg("v"), nb::arg("v_max"),

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.errors import InvalidArgument, InvalidType
 
 
@@ -43,11 +44,12 @@ def count(value: Any, name: str, minimum: int = 1) -> int:
 
 
 def finite(a: np.ndarray) -> bool:
-    """Whether every entry of the float array ``a`` is finite.
+    """Whether every entry of the float64 array ``a`` is finite.
 
-    Through plain floats: on the few entries of a tick's vectors this is several times faster
-    than ``np.isfinite(a).all()`` (two numpy calls and a reduction)."""
-    return all(map(math.isfinite, a.ravel().tolist()))
+    One compiled call (``cpp/kernels.cpp``): on the few entries of a tick's vectors, numpy's
+    ``np.isfinite(a).all()`` (two calls and a reduction) or a pass over plain floats cost several
+    times more."""
+    return _kernels.all_finite(a)
 
 
 def vector(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:

@@ -21,7 +21,7 @@ from hqp_hybrid.robot import Robot
 def gravity_margin(g: np.ndarray, limits: np.ndarray) -> float:
     """min over joints of 1 − |gᵢ| / τ_max,i for the gravity torque g (N·m) and the torque
     limits (N·m): below 0 the arm cannot hold its own weight."""
-    return 1.0 - max((np.abs(g) / limits).tolist())
+    return _kernels.gravity_margin(g, limits)
 
 
 class TorqueMargin:

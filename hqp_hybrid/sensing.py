@@ -231,16 +231,18 @@ class Continuity:
     def __init__(self, tolerance: float, dt: float) -> None:
         self.tolerance = tolerance
         self.dt = dt
-        self._predicted: np.ndarray | None = None  # q_prev + q̇_prev dt
+        self._predicted: np.ndarray | None = None  # q_prev + q̇_prev dt, a buffer of its own
+        self._has = False  # whether _predicted holds the last call's prediction
 
     def check(self, q: np.ndarray, v: np.ndarray) -> bool:
-        """Whether (q, v) follows the last call's; records them for the next call."""
-        predicted = self._predicted
-        ok = predicted is not None and (max(map(abs, (q - predicted).tolist())) <= self.tolerance)
-        self._predicted = v * self.dt  # a new array: the caller may reuse its buffers
-        self._predicted += q
+        """Whether (q, v) follows the last call's; records them for the next call (one compiled
+        call, ``cpp/kernels.cpp``)."""
+        if self._predicted is None or self._predicted.shape != q.shape:
+            self._predicted, self._has = np.empty(q.shape), False
+        ok = _kernels.continuity(q, v, self._predicted, self._has, self.dt, self.tolerance)
+        self._has = True
         return ok
 
     def reset(self) -> None:
         """The next tick starts a new motion."""
-        self._predicted = None
+        self._has = False

@@ -13,13 +13,13 @@ and tick, and reads it within that tick).
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities, Weighted
@@ -102,17 +102,9 @@ class TickProblem(ABC):
 
     def short_levels(self, residuals: dict[str, float], x_ref: np.ndarray) -> tuple[str, ...]:
         """Levels whose residual exceeds the one at ``x_ref`` (the unconstrained closed form's
-        point) by more than 1e-6 (1 + ‖b‖): what the hard limits took from each level."""
-        short = []
-        for level in self.qp.levels:
-            r = residuals[level.name]
-            if r <= 1e-6:  # met whatever ‖b‖ is: no product needed (most levels, most ticks)
-                continue
-            b = level.b
-            tol = 1e-6 * (1.0 + math.hypot(*b.tolist()))  # a few rows: plain floats
-            if r > tol and r > math.hypot(*(np.dot(level.A, x_ref) - b).tolist()) + tol:
-                short.append(level.name)
-        return tuple(short)
+        point) by more than 1e-6 (1 + ‖b‖): what the hard limits took from each level. A level
+        met to 1e-6 is never short. One compiled call (``cpp/kernels.cpp``)."""
+        return _kernels.short_levels(self.qp.levels, residuals, x_ref)
 
 
 def within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
