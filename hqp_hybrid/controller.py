@@ -6,11 +6,10 @@ import copy
 import math
 import operator
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
-from hqp_hybrid import _validate
+from hqp_hybrid import _kernels, _validate
 from hqp_hybrid.bounds import Bounds, BoundsBuilder
 from hqp_hybrid.config import Gains, Target
 from hqp_hybrid.contact import ContactMonitor
@@ -37,13 +36,13 @@ from hqp_hybrid.options import (
     Supervisor,
     Weighted,
 )
-from hqp_hybrid.output import Command
+from hqp_hybrid.output import Command, with_changes
 from hqp_hybrid.qp_path import QPPath
 from hqp_hybrid.robot import Robot
 from hqp_hybrid.sensing import Conditioned, Continuity, WrenchConditioner
 from hqp_hybrid.state import RobotState, StateComputer
 from hqp_hybrid.supervisor import SupervisorMonitor
-from hqp_hybrid.surfaces import Surface
+from hqp_hybrid.surfaces import Plane, Surface
 from hqp_hybrid.tick import Tick
 
 _EPS_NORMAL = 1e-12
@@ -179,6 +178,8 @@ class HybridController:
             )
         self.robot = robot
         self.surface = surface
+        # a plane's normal is the same everywhere (and read-only)
+        self._plane_normal = surface.unit_normal if type(surface) is Plane else None
         self.config = config
         self.m = m
         self.n = robot.nv
@@ -397,7 +398,7 @@ class HybridController:
             cond = self._condition(state, wrench)
             if cond.wrench is None:
                 self._resume = True
-                cmd = replace(
+                cmd = with_changes(
                     self._safe(state, v, cond.fault or "nonfinite_wrench"), flags=cond.flags
                 )
             elif not _finite_target(target):
@@ -411,7 +412,7 @@ class HybridController:
                 cmd = self._after_control(cmd, cond)
         # (a NaN speed compares False: the nonfinite_v command is not flagged for it)
         if any(map(operator.gt, map(abs, v.tolist()), self._speed_limit)):
-            cmd = replace(cmd, flags=(*cmd.flags, "joint_speed"))
+            cmd = with_changes(cmd, flags=(*cmd.flags, "joint_speed"))
         self._tau_prev = cmd.tau
         return cmd
 
@@ -444,8 +445,8 @@ class HybridController:
         if frozen and in_contact and self._integral.ki > 0.0:
             flags = (*flags, "integral_frozen")
         if cond.fault is not None and cmd.fault is None:
-            cmd = replace(cmd, fault=cond.fault)
-        return replace(cmd, flags=flags) if flags else cmd
+            cmd = with_changes(cmd, fault=cond.fault)
+        return with_changes(cmd, flags=flags) if flags else cmd
 
     def _control(self, state: RobotState, wrench: np.ndarray, target: Target) -> Command:
         """The tick with finite inputs: contact mode, references, bounds, then the law or QP."""
@@ -454,7 +455,8 @@ class HybridController:
         k = min(self.m, wrench.shape[0])
         F_c[:k] = wrench[:k]
         normal = self._normal(state.position)
-        f_n = float(normal @ F_c[:3])
+        (nx, ny, nz), (fx, fy, fz) = normal.tolist(), wrench[:3].tolist()
+        f_n = nx * fx + ny * fy + nz * fz  # plain floats: three products
         was_in_contact = self.contact.in_contact
         target_in = target
         if self._sensing is not None:  # a noisy sensor raises the threshold (never lowers it)
@@ -562,7 +564,10 @@ class HybridController:
         return self._height_value
 
     def _normal(self, x: np.ndarray) -> np.ndarray:
-        """ν(x); the internal singular signal where ∇φ vanishes or is not finite."""
+        """ν(x); the internal singular signal where ∇φ vanishes or is not finite. A plane's is
+        made once (read-only)."""
+        if self._plane_normal is not None:
+            return self._plane_normal
         grad = np.asarray(self.surface.gradient(x), dtype=float)
         norm = math.hypot(*grad.tolist())
         if not (math.isfinite(norm) and norm >= _EPS_NORMAL):
@@ -591,11 +596,11 @@ class HybridController:
 
 
 def _finite_target(target: Target) -> bool:
-    arrays = (
+    """Whether every value of ``target`` is finite (one compiled call for its arrays)."""
+    return math.isfinite(target.force) and _kernels.all_finite(
         target.position,
         target.velocity,
         target.acceleration,
         target.rotation,
         target.angular_velocity,
     )
-    return math.isfinite(target.force) and all(a is None or _validate.finite(a) for a in arrays)

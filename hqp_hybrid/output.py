@@ -73,3 +73,14 @@ class Command:
     scale: float = 1.0
     torque_margin: float = float("nan")
     flags: tuple[str, ...] = ()
+
+
+def with_changes(cmd: Command, **changes: object) -> Command:
+    """A copy of ``cmd`` with the fields ``changes`` (``dataclasses.replace`` without a call of
+    the constructor: 0.9 against 5.2 µs here, and a tick may amend its command twice). The
+    fields are taken as given: the callers pass tuples of names and fault names."""
+    new = object.__new__(Command)
+    fields = new.__dict__
+    fields.update(cmd.__dict__)
+    fields.update(changes)
+    return new

@@ -88,11 +88,16 @@ class Surface(ABC):
 
 
 class Plane(Surface):
-    """Plane through ``point`` with outward ``normal``: φ(x) = ν·(x − p)."""
+    """Plane through ``point`` with outward ``normal``: φ(x) = ν·(x − p).
+
+    Its arrays ``point`` (m) and ``unit_normal`` are read-only: a plane does not move (use
+    :meth:`offset`, or a new plane, for one that does)."""
 
     def __init__(self, point: Sequence[float], normal: Sequence[float]) -> None:
         self.point = _vector3(point, "point")
         self.unit_normal = _unit(normal, "normal")
+        for arr in (self.point, self.unit_normal):  # fixed: a controller reads ν once
+            arr.setflags(write=False)
 
     def phi(self, x: np.ndarray) -> float:
         # ν·x − ν·p in plain floats for a point (three products: numpy's per-call cost would

@@ -166,3 +166,15 @@ def test_offset_says_when_no_foot_point_is_found():
         offset.phi(np.array([0.51, 0.0, 0.3]))
     # on the axis the foot is the bottom (0.5, 0, 0.1): distance 0.2 m, minus the offset
     assert offset.phi(np.array([0.5, 0.0, 0.3])) == pytest.approx(0.19, abs=1e-12)
+
+
+def test_a_plane_is_fixed_once_made():
+    """Its arrays are read-only (the controller reads the plane's normal once): moving a plane
+    in place is an error, not a change the controller would miss."""
+    plane = s.Plane(point=(0.5, 0.0, 0.1), normal=(0, 0, 2))
+    for arr in (plane.point, plane.unit_normal):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 1.0
+    moved = plane.offset(0.01)
+    assert moved.phi(np.array([0.5, 0.0, 0.11])) == pytest.approx(0.0, abs=1e-15)
+    assert plane.phi(np.array([0.5, 0.0, 0.11])) == pytest.approx(0.01, abs=1e-15)
