@@ -418,8 +418,11 @@ class HybridController:
 
     def _condition(self, state: RobotState, wrench: np.ndarray) -> Conditioned:
         """The wrench the tick uses (shape (6,)), after the conditioning when it is on."""
-        raw = np.zeros(6)
-        raw[: wrench.shape[0]] = wrench
+        if wrench.shape[0] == 6:
+            raw = wrench.copy()  # the caller's buffer is not ours
+        else:
+            raw = np.zeros(6)
+            raw[:3] = wrench
         self._continuous = self._continuity.check(state.q, state.v)
         if not self._continuous:
             self._new_stream()
@@ -451,9 +454,7 @@ class HybridController:
     def _control(self, state: RobotState, wrench: np.ndarray, target: Target) -> Command:
         """The tick with finite inputs: contact mode, references, bounds, then the law or QP."""
         self._last_state = state
-        F_c = np.zeros(self.m)
-        k = min(self.m, wrench.shape[0])
-        F_c[:k] = wrench[:k]
+        F_c = wrench[: self.m].copy()  # (the conditioned wrench has all six entries)
         normal = self._normal(state.position)
         (nx, ny, nz), (fx, fy, fz) = normal.tolist(), wrench[:3].tolist()
         f_n = nx * fx + ny * fy + nz * fz  # plain floats: three products

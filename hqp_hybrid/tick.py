@@ -11,7 +11,7 @@ from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.errors import _Singular
 from hqp_hybrid.formulation import Formulation, TickProblem
 from hqp_hybrid.laws import Reference
-from hqp_hybrid.output import Command
+from hqp_hybrid.output import Command, new_command
 from hqp_hybrid.state import RobotState
 
 
@@ -90,9 +90,9 @@ class Tick:
         self, tau: np.ndarray, backend: str, status: str, f_cmd: float, **fields: object
     ) -> Command:
         """A :class:`hqp_hybrid.Command` of this tick, its mode and force fields filled in."""
-        return Command(
-            tau=tau,
-            mode="contact" if self.contact else "free",
+        return new_command(
+            tau,
+            "contact" if self.contact else "free",
             status=status,
             backend=backend,
             f_n=self.ref.f_n,
