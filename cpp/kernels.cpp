@@ -167,10 +167,11 @@ nb::object law_d(handle J_, handle M_, handle M_chol_, handle h_, handle dJv_, h
   return out;
 }
 
-// (M, U, J q̇): a copy of the joint-space inertia M (pinocchio's buffer is reused by the next
-// call), its upper Cholesky factor U (M = Uᵀ U, zeros below the diagonal; None when M is not
+// (M, U, J q̇, h, x, R): copies of the joint-space inertia M, the bias torque h and the tool's
+// position x and rotation R (pinocchio's buffers are reused by its next call), the upper
+// Cholesky factor U of M (M = Uᵀ U, zeros below the diagonal; read-only, None when M is not
 // positive definite) and the tool twist J q̇.
-nb::tuple state_products(handle M_, handle J_, handle v_) {
+nb::tuple state_products(handle M_, handle J_, handle v_, handle h_, handle x_, handle R_) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index n = J.cols();
   const auto M_in = nv::matrix(M_, n, n, "M");
@@ -178,14 +179,21 @@ nb::tuple state_products(handle M_, handle J_, handle v_) {
   M = M_in;
   auto [twist_obj, twist] = nv::new_vector(J.rows());
   twist.noalias() = J * nv::vector(v_, n, "v");
+  auto [h_obj, h] = nv::new_vector(n);
+  h = nv::vector(h_, n, "h");
+  auto [x_obj, x] = nv::new_vector(3);
+  x = nv::vector(x_, 3, "x");
+  auto [R_obj, R] = nv::new_matrix(3, 3);
+  R = nv::matrix(R_, 3, 3, "R");
   Eigen::LLT<Mat> llt(M);
   nb::object U_obj = nb::none();
   if (llt.info() == Eigen::Success) {
     auto [obj, U] = nv::new_matrix(n, n);
     U = llt.matrixU();
+    PyArray_CLEARFLAGS(reinterpret_cast<PyArrayObject*>(obj.ptr()), NPY_ARRAY_WRITEABLE);
     U_obj = obj;
   }
-  return nb::make_tuple(M_obj, U_obj, twist_obj);
+  return nb::make_tuple(M_obj, U_obj, twist_obj, h_obj, x_obj, R_obj);
 }
 
 // Whether every entry of each float64 array in `arrays` is finite (None entries are skipped):
@@ -229,6 +237,36 @@ double gravity_margin(handle g_, handle limits_) {
   double worst = -INFINITY;
   for (Index i = 0; i < g.size(); ++i) worst = std::max(worst, std::abs(g[i]) / limits[i]);
   return 1.0 - worst;
+}
+
+// max(a, b) and min(a, b) as numpy's maximum and minimum: NaN when either is NaN.
+double nan_max(double a, double b) { return std::isnan(a) || std::isnan(b) ? NAN : (a < b ? b : a); }
+double nan_min(double a, double b) { return std::isnan(a) || std::isnan(b) ? NAN : (b < a ? b : a); }
+
+// min(max(tau, lo), hi), entry by entry, as a new array (hqp_hybrid.bounds.Bounds.clip).
+nb::object clip(handle tau_, handle lo_, handle hi_) {
+  const auto tau = nv::vector(tau_, -1, "tau");
+  const Index n = tau.size();
+  const auto lo = nv::vector(lo_, n, "lo");
+  const auto hi = nv::vector(hi_, n, "hi");
+  auto [out_obj, out] = nv::new_vector(n);
+  for (Index i = 0; i < n; ++i) out[i] = nan_min(nan_max(tau[i], lo[i]), hi[i]);
+  return out_obj;
+}
+
+// C x + offset as a new array, the products summed in column order (a QP-D tick's torque of
+// its solution, hqp_hybrid.formulation.qp_d.DTick.torque_of).
+nb::object affine(handle C_, handle x_, handle offset_) {
+  const auto C = nv::matrix(C_, -1, -1, "C");
+  const auto x = nv::vector(x_, C.cols(), "x");
+  const auto offset = nv::vector(offset_, C.rows(), "offset");
+  auto [out_obj, out] = nv::new_vector(C.rows());
+  for (Index i = 0; i < C.rows(); ++i) {
+    double sum = 0.0;
+    for (Index j = 0; j < C.cols(); ++j) sum += C(i, j) * x[j];
+    out[i] = sum + offset[i];
+  }
+  return out_obj;
 }
 
 // The names of the levels (objects with .name, .A, .b) whose residual (residuals[name]) exceeds
@@ -362,19 +400,23 @@ nb::object margin_push(handle g_, handle dg_, handle limits_, double threshold, 
 
 // (q̈, f) that τ produces against the model's rigid surface (QP-D, hqp_hybrid.formulation.qp_d):
 // f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν), q̈ = M⁻¹ (τ − τ_b + Jᵀν f); in free mode
-// (ν None) f = 0.
+// (ν None) f = 0. With ``scale`` (σ, not None) the array returned is QP-D's variables
+// x = (q̈, f, σ) in contact, (q̈, σ) in free mode, instead of q̈.
 nb::tuple response(handle J_, handle M_, handle M_chol_, handle dJv_, handle tau_b_, handle nu_,
-                   handle tau_) {
+                   handle tau_, handle scale_) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
   const auto M = nv::matrix(M_, n, n, "M");
   const auto chol = nv::optional_matrix(M_chol_, n, n, "M_chol");
   const auto nu = nv::optional_vector(nu_, m, "nu");
   const Vec rhs = nv::vector(tau_, n, "tau") - nv::vector(tau_b_, n, "tau_b");
-  auto [qdd_obj, qdd] = nv::new_vector(n);
+  const bool as_x = !scale_.is_none();
+  const double scale = as_x ? nb::cast<double>(scale_) : 0.0;
+  auto [out_obj, out] = nv::new_vector(n + (as_x ? (nu ? 2 : 1) : 0));
+  if (as_x) out[out.size() - 1] = scale;
   if (!nu) {
-    qdd = solve_M(chol, M, rhs);
-    return nb::make_tuple(qdd_obj, 0.0);
+    out.head(n) = solve_M(chol, M, rhs);
+    return nb::make_tuple(out_obj, 0.0);
   }
   Mat X(n, 2);
   X.col(0) = J.transpose() * *nu;
@@ -382,8 +424,9 @@ nb::tuple response(handle J_, handle M_, handle M_chol_, handle dJv_, handle tau
   const Mat Mi = solve_M(chol, M, X);  // (M⁻¹ Jᵀν, M⁻¹ (τ − τ_b))
   const double f =
       -(nu->dot(nv::vector(dJv_, m, "dJv")) + Mi.col(0).dot(rhs)) / X.col(0).dot(Mi.col(0));
-  qdd = Mi.col(1) + Mi.col(0) * f;
-  return nb::make_tuple(qdd_obj, f);
+  out.head(n) = Mi.col(1) + Mi.col(0) * f;
+  if (as_x) out[n] = f;
+  return nb::make_tuple(out_obj, f);
 }
 
 // The motion scale's column of a QP's motion level, divided in place by −c with c its norm (1
@@ -509,7 +552,9 @@ NB_MODULE(_kernels, mod) {
   nv::import_numpy();
   mod.doc() = "The arithmetic of one control tick (see hqp_hybrid.state, .laws, .sensing).";
   mod.def("state_products", &state_products, nb::arg("M"), nb::arg("J"), nb::arg("v"),
-          "(M copied, its upper Cholesky factor or None, J v) of one state.");
+          nb::arg("h"), nb::arg("x"), nb::arg("R"),
+          "(M, its upper Cholesky factor (read-only) or None, J v, h, x, R) of one state, "
+          "M, h, x and R copied.");
   mod.def("all_finite", &all_finite,
           "Whether every entry of the float64 arrays given is finite (None skipped).");
   mod.def("continuity", &continuity, nb::arg("q"), nb::arg("v"), nb::arg("predicted"),
@@ -517,6 +562,10 @@ NB_MODULE(_kernels, mod) {
           "Whether q is within tolerance of predicted (and has); predicted = q + v dt after.");
   mod.def("gravity_margin", &gravity_margin, nb::arg("g"), nb::arg("limits"),
           "min over joints of 1 - |g_i| / limits_i.");
+  mod.def("clip", &clip, nb::arg("tau"), nb::arg("lo"), nb::arg("hi"),
+          "min(max(tau, lo), hi) entry by entry (numpy's NaN rules), a new array.");
+  mod.def("affine", &affine, nb::arg("C"), nb::arg("x"), nb::arg("offset"),
+          "C x + offset, a new array.");
   mod.def("short_levels", &short_levels, nb::arg("levels"), nb::arg("residuals"),
           nb::arg("x_ref"), "Names of the levels whose residual exceeds the one at x_ref.");
   mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),
@@ -526,7 +575,9 @@ NB_MODULE(_kernels, mod) {
           "(lo, hi, lo_mask, hi_mask): the joint limits' q̈ bounds and which use position.");
   mod.def("response", &response, nb::arg("J"), nb::arg("M"), nb::arg("M_chol").none(),
           nb::arg("dJv"), nb::arg("tau_b"), nb::arg("nu").none(), nb::arg("tau"),
-          "(q̈, f) that τ produces against the rigid surface of QP-D's model.");
+          nb::arg("scale").none() = nb::none(),
+          "(q̈, f) that τ produces against the rigid surface of QP-D's model; with scale, "
+          "(x, f), x = (q̈, f, scale) in contact, (q̈, scale) in free mode.");
   mod.def("qp_d_rows", &qp_d_rows, nb::arg("J"), nb::arg("M"), nb::arg("U"), nb::arg("dJv"),
           nb::arg("a_p"), nb::arg("damping"), nb::arg("Q"), nb::arg("qdd0"), nb::arg("h"),
           nb::arg("compensation"), nb::arg("nu").none(), nb::arg("tau_lo"), nb::arg("tau_hi"),

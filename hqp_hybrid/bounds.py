@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hqp_hybrid import _kernels
 from hqp_hybrid.limits import Limit, Sides
 from hqp_hybrid.robot import Robot
 from hqp_hybrid.state import RobotState
@@ -52,10 +53,9 @@ class Bounds:
         return any(map(operator.lt, t, lo)) or any(map(operator.gt, t, hi))
 
     def clip(self, tau: np.ndarray) -> np.ndarray:
-        """``tau`` clipped to [tau_lo, tau_hi] (``np.clip``'s arithmetic: max with tau_lo, then
-        min with tau_hi; two ufunc calls cost a third of ``np.clip``'s call here)."""
-        out = np.maximum(tau, self.tau_lo)
-        return np.minimum(out, self.tau_hi, out=out)
+        """``tau`` clipped to [tau_lo, tau_hi], a new array: ``np.clip``'s arithmetic (max with
+        tau_lo, then min with tau_hi, NaN kept) in one compiled call (``cpp/kernels.cpp``)."""
+        return _kernels.clip(tau, self.tau_lo, self.tau_hi)
 
     def clipped_sides(self, tau: np.ndarray) -> tuple[str, ...]:
         """Names of the sides that ``tau`` exceeds (lower sides first)."""

@@ -108,7 +108,7 @@ class StateComputer:
     def compute(self, q: np.ndarray, v: np.ndarray) -> RobotState:
         """Forward kinematics (with q̈ = 0), Jacobians, CRBA with its Cholesky factor, and the
         bias torque: seven pinocchio calls and one compiled call (``cpp/kernels.cpp``: the
-        Cholesky factorisation, by Eigen, and the twist)."""
+        copies out of pinocchio's buffers, the Cholesky factorisation by Eigen, the twist)."""
         model, data, fid, m = self.model, self.data, self.frame_id, self.m
         pin.forwardKinematics(model, data, q, v, self._zero)
         placement = pin.updateFramePlacement(model, data, fid)
@@ -119,23 +119,17 @@ class StateComputer:
         dJv = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector  # a copy
         if m < dJv.shape[0]:
             dJv = dJv[:m]
-        # M copied out of pinocchio's buffer, its Cholesky factor and J q̇ in one compiled call
-        M, chol, twist = _kernels.state_products(pin.crba(model, data, q), J, v)
-        if chol is not None:
-            chol.setflags(write=False)  # shared: QP-D's posture level is this very matrix
-        h = pin.nonLinearEffects(model, data, q, v).copy()
-        return RobotState(
-            q,
-            v,
-            M,
-            chol,
-            h,
+        # M, h and the tool pose copied out of pinocchio's buffers, M's Cholesky factor (read-only:
+        # QP-D's posture level is this very matrix) and J q̇, in one compiled call
+        M, chol, twist, h, position, rotation = _kernels.state_products(
+            pin.crba(model, data, q),
             J,
-            dJv,
-            placement.translation.copy(),
-            placement.rotation.copy(),
-            twist,
+            v,
+            pin.nonLinearEffects(model, data, q, v),
+            placement.translation,
+            placement.rotation,
         )
+        return RobotState(q, v, M, chol, h, J, dJv, position, rotation, twist)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) alone (N·m), for the safe command (not part of the tick's pass)."""

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 import hqp_hybrid as hh
+from hqp_hybrid import _kernels
 from hqp_hybrid.bounds import BoundsBuilder
 from hqp_hybrid.formulation import FORMULATIONS
 from hqp_hybrid.laws import make_reference
@@ -201,6 +202,11 @@ def test_qp_d_response_is_the_rigid_contact_dynamics(robots):
                            st.rotation, st.twist)  # fmt: skip
         qdd2, f2 = _response(plain, tau_b, nu, tau)
         assert np.allclose(qdd2, qdd, rtol=1e-9, atol=1e-9) and abs(f2 - f) < 1e-9 * (1 + abs(f))
+        # with a scale σ the same call returns QP-D's variables (q̈, f, σ) / (q̈, σ)
+        x, f3 = _kernels.response(st.J, st.M, st.M_chol, st.dJv, tau_b, nu, tau, 0.7)
+        assert x.tolist() == [*qdd.tolist(), f, 0.7] and f3 == f
+        x_free, _ = _kernels.response(st.J, st.M, st.M_chol, st.dJv, tau_b, None, tau, 0.7)
+        assert x_free.tolist() == [*qdd_free.tolist(), 0.7]
 
 
 @pytest.mark.parametrize("priorities", [hh.Strict(), hh.Weighted()])

@@ -127,3 +127,38 @@ def test_short_levels_match_their_definition():
     assert _kernels.short_levels([Level("view", A.copy(), np.zeros(6))], r, x_ref) == ("view",)
     with pytest.raises(TypeError, match="x_ref"):
         _kernels.short_levels([lv], r, x_ref[:4].astype(np.float32))
+
+
+def test_clip_is_numpys_clip_with_its_nan_rules():
+    rng = np.random.default_rng(5)
+    lo, hi = -rng.uniform(0.5, 2.0, size=7), rng.uniform(0.5, 2.0, size=7)
+    lo[2], hi[4] = -np.inf, np.inf
+    for _ in range(50):
+        tau = rng.normal(scale=2.0, size=7)
+        tau[rng.integers(7)] = rng.choice([np.nan, np.inf, -np.inf, 0.0])
+        expected = np.minimum(np.maximum(tau, lo), hi)
+        np.testing.assert_array_equal(_kernels.clip(tau, lo, hi), expected)
+        assert np.array_equal(np.clip(tau, lo, hi), expected, equal_nan=True)
+    tau = np.ones(7)
+    out = _kernels.clip(tau, lo, hi)
+    assert out is not tau and tau.tolist() == [1.0] * 7  # a new array, the input untouched
+    with pytest.raises(ValueError, match="hi must have 7 entries"):
+        _kernels.clip(tau, lo, hi[:3])
+    with pytest.raises(TypeError, match="tau"):
+        _kernels.clip(tau.astype(np.float32), lo, hi)
+
+
+def test_affine_matches_the_product():
+    rng = np.random.default_rng(6)
+    for rows, cols in ((7, 9), (7, 8), (1, 1), (6, 13)):
+        C, x, offset = rng.normal(size=(rows, cols)), rng.normal(size=cols), rng.normal(size=rows)
+        np.testing.assert_allclose(
+            _kernels.affine(C, x, offset), C @ x + offset, rtol=0, atol=1e-14
+        )
+    C = rng.normal(size=(7, 18))[:, ::2]  # a strided view
+    x, offset = rng.normal(size=9), np.zeros(7)
+    np.testing.assert_allclose(_kernels.affine(C, x, offset), C @ x, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="x must have 9 entries"):
+        _kernels.affine(C, x[:4], offset)
+    with pytest.raises(ValueError, match="offset must have 7 entries"):
+        _kernels.affine(C, x, offset[:2])

@@ -61,9 +61,9 @@ class DTick(TickProblem):
         self._names = names
 
     def torque_of(self, x: np.ndarray) -> np.ndarray:
-        tau = self.qp.C @ x  # C = [M, −Jᵀν] in contact, M in free mode
-        tau += self._tau_b
-        return tau
+        # C x + τ_b, C = [M, −Jᵀν] in contact, M in free mode (one compiled call: a BLAS
+        # product and an addition cost several times more inside a tick)
+        return _kernels.affine(self.qp.C, x, self._tau_b)
 
     def force_of(self, x: np.ndarray) -> float:
         return float(x[-2]) if self.contact else 0.0
@@ -74,10 +74,10 @@ class DTick(TickProblem):
     def x_of(self, tau: np.ndarray) -> np.ndarray:
         """(q̈, f, σ) that ``tau`` produces against the rigid surface of the model: the dynamics and
         the contact row give f = −(νᵀJ̇q̇ + νᵀJ M⁻¹ (τ − τ_b)) / (νᵀJ M⁻¹ Jᵀν)."""
-        qdd, f = _response(self._state, self._tau_b, self._nu, tau)
-        if self._nu is None:
-            return np.append(qdd, self.scale_unit)
-        return np.concatenate((qdd, (f, self.scale_unit)))
+        state = self._state  # (one compiled call: the response with σ appended)
+        return _kernels.response(
+            state.J, state.M, state.M_chol, state.dJv, self._tau_b, self._nu, tau, self.scale_unit
+        )[0]
 
 
 class QPD(Formulation):
