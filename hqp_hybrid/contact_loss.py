@@ -77,10 +77,16 @@ class ContactLossPolicy:
         self._retouch, self._ramp_from = 0.0, max(0.0, force)
 
     def face_normal(
-        self, wrench: np.ndarray, normal: np.ndarray, in_contact: bool, into: np.ndarray
+        self,
+        wrench: np.ndarray,
+        normal: np.ndarray,
+        in_contact: bool,
+        target_position: np.ndarray,
+        position: np.ndarray,
     ) -> np.ndarray | None:
         """The unknown face's outward normal, latched while its force stays above half
-        ``face_force`` or the target still points into it (``into`` = x_d − x, m); None when
+        ``face_force`` or the target still points into it (x_d − x, from ``target_position``
+        x_d and the tool centre ``position`` x, m); None when
         there is none. In free mode the face's force is the measured
         force, in contact its part tangent to the modelled surface (the surface's own share is
         along ν plus friction); either is an unknown face when it exceeds ``face_force`` and lies
@@ -99,7 +105,7 @@ class ContactLossPolicy:
         else:
             far = f_n < self._cos_face * size
         if self._face is not None and size < 0.5 * self.options.face_force:
-            if float(self._face @ into) >= 0.0:  # the caller's target has left the face
+            if float(self._face @ (target_position - position)) >= 0.0:  # the target left it
                 self._face = None
         elif size > self.options.face_force and far:
             self._face = face_force / size
@@ -156,7 +162,7 @@ class ContactLossPolicy:
             force = start + (target.force - start) * s
             target = replace(target, force=max(0.0, force))
             self._retouch = -1.0 if s >= 1.0 else self._retouch + self.dt
-        face = self.face_normal(wrench, normal, in_contact, target.position - position)
+        face = self.face_normal(wrench, normal, in_contact, target.position, position)
         if face is not None:
             flags.append("unknown_face")
             target, wrench = _off_the_face(target, wrench, face, position)

@@ -454,7 +454,7 @@ class HybridController:
     def _control(self, state: RobotState, wrench: np.ndarray, target: Target) -> Command:
         """The tick with finite inputs: contact mode, references, bounds, then the law or QP."""
         self._last_state = state
-        F_c = wrench[: self.m].copy()  # (the conditioned wrench has all six entries)
+        F_c = wrench[: self.m]  # a view, read only (the conditioned wrench has all six entries)
         normal = self._normal(state.position)
         (nx, ny, nz), (fx, fy, fz) = normal.tolist(), wrench[:3].tolist()
         f_n = nx * fx + ny * fy + nz * fz  # plain floats: three products
@@ -531,7 +531,6 @@ class HybridController:
         policy; returns it with the target the law gets (sets the tick's flags and f_d).
         ``F_c`` is the wrench in the task's dimension (not modified)."""
         in_contact = modes[1]
-        F_c = F_c.copy()  # the contact-loss policy may replace it
         self._flags = ()
         if self._loss is not None:
             heights = (
@@ -542,7 +541,7 @@ class HybridController:
                 target, wrench, state.position, normal, heights, modes, self.contact.threshold
             )
             target, self._flags = adjusted.target, adjusted.flags
-            F_c[:] = adjusted.wrench[: self.m]
+            F_c = adjusted.wrench[: self.m]  # (the policy's own array when it replaced it)
         self._f_d = target.force
         ref = self._refs.build(
             state,
