@@ -19,6 +19,8 @@ limits through q̈ = M⁻¹ (τ − h + Jᵀ F_c).
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 
 from hqp_hybrid import _kernels
@@ -61,7 +63,10 @@ class KTick(TickProblem):
         return x[:-1].copy()
 
     def force_of(self, x: np.ndarray) -> float:
-        return 0.0 if self._a_row is None else self._nu_Wh - float(self._a_row @ x)
+        if self._a_row is None:
+            return 0.0
+        # νᵀWh − a·x in plain floats: a numpy product costs several times more inside a tick
+        return self._nu_Wh - sum(map(operator.mul, self._a_row.tolist(), x.tolist()))
 
     def level_names(self) -> tuple[str, ...]:
         return super().level_names() if self._names is None else self._names
