@@ -1,5 +1,6 @@
 # The compiled parts of hqp_hybrid: the QP layer's input guard, working-set certificate and call
-# of DAQP's hierarchical mode, and the arithmetic of a tick (references, laws, QP-D's rows).
+# of DAQP's hierarchical mode, the arithmetic of a tick (references, laws, QP-D's rows) and its
+# pinocchio pass.
 cmake_minimum_required(VERSION 3.18...3.31)
 project(hqp_hybrid LANGUAGES CXX)
 
@@ -17,6 +18,17 @@ execute_process(
   RESULT_VARIABLE eigen_found)
 if(NOT eigen_found EQUAL 0)
   message(FATAL_ERROR "Eigen's headers not found (the cmeel-eigen wheel provides them)")
+endif()
+
+# pinocchio's and Boost's headers from the libpinocchio and cmeel-boost wheels (build
+# requirements): the tick's pinocchio pass instantiates pinocchio's templates itself.
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c
+    "import os, sys; print(next(os.path.join(p, 'cmeel.prefix', 'include') for p in sys.path if os.path.isfile(os.path.join(p, 'cmeel.prefix', 'include', 'pinocchio', 'fwd.hpp')) and os.path.isfile(os.path.join(p, 'cmeel.prefix', 'include', 'boost', 'variant.hpp'))))"
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE PINOCCHIO_INCLUDE_DIR
+  RESULT_VARIABLE pinocchio_found)
+if(NOT pinocchio_found EQUAL 0)
+  message(FATAL_ERROR "pinocchio's or Boost's headers not found (the libpinocchio wheel provides them)")
 endif()
 
 # numpy's C API headers (both modules read and make their arrays through it: cheaper per
@@ -48,3 +60,5 @@ hqp_module(_certificate cpp/certificate.cpp hqp_hybrid/qp)
 hqp_module(_kernels cpp/kernels.cpp hqp_hybrid)
 hqp_module(_native cpp/native.cpp hqp_hybrid/qp)
 hqp_module(_guard cpp/guard.cpp hqp_hybrid/qp)
+hqp_module(_dynamics cpp/dynamics.cpp hqp_hybrid)
+target_include_directories(_dynamics SYSTEM PRIVATE "${PINOCCHIO_INCLUDE_DIR}")

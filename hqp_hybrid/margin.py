@@ -16,6 +16,7 @@ import pinocchio as pin
 
 from hqp_hybrid import _kernels, _validate
 from hqp_hybrid.robot import Robot
+from hqp_hybrid.state import compiled_dynamics
 
 
 def gravity_margin(g: np.ndarray, limits: np.ndarray) -> float:
@@ -40,6 +41,7 @@ class TorqueMargin:
             raise ValueError(f"margin_threshold must lie in (0, 1), got {threshold}")
         self._model = robot.model
         self._data = robot.model.createData()
+        self._dynamics = compiled_dynamics(robot)  # its own data (None: pinocchio's calls)
         #: min over joints of 1 − |gᵢ(q)| / τ_max,i at the last :meth:`push` (< 0: the arm
         #: cannot hold its own weight there); NaN before the first.
         self.value = float("nan")
@@ -47,10 +49,17 @@ class TorqueMargin:
     def push(self, q: np.ndarray, limits: np.ndarray) -> np.ndarray | None:
         """−k_m ∇U(q) (posture units), or None while no joint is above the threshold (or the
         push is off); sets :attr:`value`, the margin at q, in either case."""
-        g = pin.computeGeneralizedGravity(self._model, self._data, q)
+        dyn = self._dynamics
+        if dyn is not None:
+            g = dyn.gravity(q)
+        else:
+            g = pin.computeGeneralizedGravity(self._model, self._data, q)
         self.value = gravity_margin(g, limits)
         if self.gain == 0.0 or 1.0 - self.value <= self.threshold:  # no uᵢ above ρ
             return None
-        dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
+        if dyn is not None:
+            dg = dyn.gravity_derivatives(q)
+        else:
+            dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
         # −k_m (∂g/∂q)ᵀ (max(0, u − ρ) sign(g) / τ_max), in one compiled call (cpp/kernels.cpp)
         return _kernels.margin_push(g, dg, limits, self.threshold, self.gain)

@@ -6,10 +6,55 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
-from hqp_hybrid import _kernels
+from hqp_hybrid import _dynamics, _kernels
 from hqp_hybrid.robot import Robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+#: The joint types the compiled pass rebuilds (``cpp/dynamics.cpp``), by pinocchio's short
+#: name: revolute and prismatic, about a frame axis or about any axis.
+JOINT_CODES = {
+    "JointModelRX": 0,
+    "JointModelRY": 1,
+    "JointModelRZ": 2,
+    "JointModelRevoluteUnaligned": 3,
+    "JointModelPX": 4,
+    "JointModelPY": 5,
+    "JointModelPZ": 6,
+    "JointModelPrismaticUnaligned": 7,
+}
+
+
+def compiled_dynamics(robot: Robot, m: int = 6) -> _dynamics.Dynamics | None:
+    """The robot's pinocchio model rebuilt in the compiled module (``cpp/dynamics.cpp``), with
+    its own data: each joint's type, axis, parent, placement and inertia, the armature, the
+    gravity and the tool frame. None when a joint is of a type it does not rebuild (then the
+    caller makes pinocchio's calls from Python)."""
+    model = robot.model
+    joints = list(model.joints)[1:]
+    names = [j.shortname() for j in joints]
+    if not joints or any(name not in JOINT_CODES for name in names):
+        return None
+    axes = np.zeros((len(joints), 3))
+    for i, (joint, name) in enumerate(zip(joints, names, strict=True)):
+        if name.endswith("Unaligned"):
+            axes[i] = joint.extract().axis
+    inertias = [model.inertias[i] for i in range(1, model.njoints)]
+    frame = model.frames[robot.tool_frame_id]
+    return _dynamics.Dynamics(
+        np.array([JOINT_CODES[name] for name in names], dtype=np.int64),
+        axes,
+        np.array([model.parents[i] for i in range(1, model.njoints)], dtype=np.int64),
+        np.vstack([model.jointPlacements[i].homogeneous for i in range(1, model.njoints)]),
+        np.array([inertia.mass for inertia in inertias]),
+        np.array([inertia.lever for inertia in inertias]),
+        np.vstack([inertia.inertia for inertia in inertias]),
+        np.asarray(model.armature, dtype=float),
+        np.asarray(model.gravity.linear, dtype=float),
+        int(frame.parentJoint),
+        frame.placement.homogeneous,
+        m,
+    )
 
 
 class RobotState:
@@ -104,11 +149,18 @@ class StateComputer:
         self.frame_id = robot.tool_frame_id
         self.m = m
         self._zero = np.zeros(robot.nv)
+        #: The compiled pass (None: a joint type it does not rebuild; pinocchio's calls then).
+        self.dynamics = compiled_dynamics(robot, m)
 
     def compute(self, q: np.ndarray, v: np.ndarray) -> RobotState:
         """Forward kinematics (with q̈ = 0), Jacobians, CRBA with its Cholesky factor, and the
-        bias torque: seven pinocchio calls and one compiled call (``cpp/kernels.cpp``: the
-        copies out of pinocchio's buffers, the Cholesky factorisation by Eigen, the twist)."""
+        bias torque: one compiled call (``cpp/dynamics.cpp``, pinocchio's algorithms on the
+        model rebuilt there, and the Cholesky factorisation by Eigen); for a model it does not
+        rebuild, seven pinocchio calls and one compiled call (``cpp/kernels.cpp``: the copies
+        out of pinocchio's buffers, the Cholesky factorisation, the twist)."""
+        if self.dynamics is not None:
+            M, chol, twist, h, position, rotation, J, dJv = self.dynamics.state(q, v)
+            return RobotState(q, v, M, chol, h, J, dJv, position, rotation, twist)
         model, data, fid, m = self.model, self.data, self.frame_id, self.m
         pin.forwardKinematics(model, data, q, v, self._zero)
         placement = pin.updateFramePlacement(model, data, fid)
@@ -133,4 +185,6 @@ class StateComputer:
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) alone (N·m), for the safe command (not part of the tick's pass)."""
+        if self.dynamics is not None:
+            return self.dynamics.gravity(q)
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
