@@ -62,7 +62,9 @@ class HybridController:
     ``docs/design.md`` for the math.
 
     Args:
-        robot: The arm (:meth:`Robot.load` or :meth:`Robot.from_urdf`).
+        robot: The arm (:meth:`Robot.load` or :meth:`Robot.from_urdf`). Its pinocchio model is
+            read here (the tick's compiled pass rebuilds it): build a new controller after
+            changing the model, e.g. a tool's mass added to the last link.
         surface: Implicit surface φ(x) of the tool centre; ν(x) is its outward normal.
         gains: :class:`Gains`; None gives the law's measured set (``DEFAULT_GAINS[law]``).
         law: ``"D"`` (operational space, default) or ``"K"`` (kinematic null space).

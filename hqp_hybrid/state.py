@@ -139,7 +139,9 @@ def _identity(n: int) -> np.ndarray:
 
 
 class StateComputer:
-    """Owns the pinocchio ``Data`` and fills a :class:`RobotState` each tick."""
+    """Owns the pinocchio ``Data`` (and the compiled pass, which rebuilds the robot's model
+    here: later changes to ``robot.model`` are not seen) and fills a :class:`RobotState` each
+    tick."""
 
     def __init__(self, robot: Robot, m: int) -> None:
         if m not in (3, 6):
