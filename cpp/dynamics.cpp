@@ -159,8 +159,8 @@ class Dynamics {
     return g_obj;
   }
 
-  // ∂g/∂q at q, a new array (N·m/rad), after gravity(q) at the same q (pinocchio's derivative
-  // reuses that pass's kinematics, as from Python).
+  // ∂g/∂q at q, a new array (N·m/rad): pinocchio's computeGeneralizedGravityDerivatives, which
+  // makes its own pass.
   nb::object gravity_derivatives(handle q_) {
     const Vec q = nv::vector(q_, model_.nq, "q");
     auto [dg_obj, dg] = nv::new_matrix(model_.nv, model_.nv);
@@ -196,5 +196,5 @@ NB_MODULE(_dynamics, mod) {
            "(M, U (read-only) or None, J v, h, x, R, J, dJv) of the state (q, v).")
       .def("gravity", &Dynamics::gravity, nb::arg("q"), "g(q), a new array.")
       .def("gravity_derivatives", &Dynamics::gravity_derivatives, nb::arg("q"),
-           "dg/dq at q (after gravity(q) at the same q), a new array.");
+           "dg/dq at q, a new array.");
 }
