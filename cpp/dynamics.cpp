@@ -140,14 +140,7 @@ class Dynamics {
     h = nle;
     auto [twist_obj, twist] = nv::new_vector(m_);
     twist.noalias() = J * v;
-    Eigen::LLT<Mat> llt(M);
-    nb::object U_obj = nb::none();
-    if (llt.info() == Eigen::Success) {
-      auto [obj, U] = nv::new_matrix(n, n);
-      U = llt.matrixU();
-      PyArray_CLEARFLAGS(reinterpret_cast<PyArrayObject*>(obj.ptr()), NPY_ARRAY_WRITEABLE);
-      U_obj = obj;
-    }
+    const nb::object U_obj = nv::upper_cholesky(M);
     return nb::make_tuple(M_obj, U_obj, twist_obj, h_obj, x_obj, R_obj, J_obj, dJv_obj);
   }
 

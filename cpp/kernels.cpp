@@ -185,14 +185,7 @@ nb::tuple state_products(handle M_, handle J_, handle v_, handle h_, handle x_, 
   x = nv::vector(x_, 3, "x");
   auto [R_obj, R] = nv::new_matrix(3, 3);
   R = nv::matrix(R_, 3, 3, "R");
-  Eigen::LLT<Mat> llt(M);
-  nb::object U_obj = nb::none();
-  if (llt.info() == Eigen::Success) {
-    auto [obj, U] = nv::new_matrix(n, n);
-    U = llt.matrixU();
-    PyArray_CLEARFLAGS(reinterpret_cast<PyArrayObject*>(obj.ptr()), NPY_ARRAY_WRITEABLE);
-    U_obj = obj;
-  }
+  const nb::object U_obj = nv::upper_cholesky(M);
   return nb::make_tuple(M_obj, U_obj, twist_obj, h_obj, x_obj, R_obj);
 }
 

@@ -153,4 +153,17 @@ inline std::pair<nb::object, MatrixOut> new_matrix(Index rows, Index cols) {
   return {nb::steal(out), MatrixOut(data, rows, cols)};
 }
 
+// The upper Cholesky factor U of the symmetric matrix M (M = Uᵀ U, zeros below the diagonal,
+// Eigen's LLT) as a new read-only array, or None when M is not positive definite: the tick's
+// factor, shared read-only by the laws and QP-D's posture level.
+template <class Matrix>
+nb::object upper_cholesky(const Matrix& M) {
+  Eigen::LLT<Eigen::MatrixXd> llt(M);
+  if (llt.info() != Eigen::Success) return nb::none();
+  auto [obj, U] = new_matrix(M.rows(), M.cols());
+  U = llt.matrixU();
+  PyArray_CLEARFLAGS(reinterpret_cast<PyArrayObject*>(obj.ptr()), NPY_ARRAY_WRITEABLE);
+  return obj;
+}
+
 }  // namespace numpy_views
