@@ -97,7 +97,7 @@ def with_changes(cmd: Command, **changes: object) -> Command:
     the constructor: 0.9 against 5.2 µs here, and a tick may amend its command twice). The
     fields are taken as given: the callers pass tuples of names and fault names."""
     new = object.__new__(Command)
-    fields = new.__dict__
-    fields.update(cmd.__dict__)
-    fields.update(changes)
+    data = new.__dict__
+    data.update(cmd.__dict__)
+    data.update(changes)
     return new
