@@ -262,6 +262,51 @@ nb::object affine(handle C_, handle x_, handle offset_) {
   return out_obj;
 }
 
+// A QP solution x decoded in one call (hqp_hybrid.formulation.base.TickProblem.decode): the
+// torque τ = C x + offset (C None: x's first len(lo) entries; offset None: none) clipped to
+// [lo, hi] as `clip` does, the model's normal force f (force_index ≥ 0: x[force_index]; else
+// with a: f0 − Σⱼ aⱼ xⱼ, summed in order from 0; else 0) and the motion scale
+// s = min(1, max(0, x[-1] / unit)) with Python's min and max (a NaN ratio gives 0).
+nb::tuple decode(handle x_, handle C_, handle offset_, Index force_index, handle a_, double f0,
+                 double unit, handle lo_, handle hi_) {
+  const auto x = nv::vector(x_, -1, "x");
+  const auto lo = nv::vector(lo_, -1, "lo");
+  const Index n = lo.size();
+  const auto hi = nv::vector(hi_, n, "hi");
+  if (x.size() < 1 || (C_.is_none() && x.size() < n))
+    throw nb::value_error("x is too short for the torque it decodes");
+  auto [tau_obj, tau] = nv::new_vector(n);
+  if (C_.is_none()) {
+    for (Index i = 0; i < n; ++i) tau[i] = x[i];
+  } else {
+    const auto C = nv::matrix(C_, n, x.size(), "C");
+    for (Index i = 0; i < n; ++i) {
+      double sum = 0.0;
+      for (Index j = 0; j < C.cols(); ++j) sum += C(i, j) * x[j];
+      tau[i] = sum;
+    }
+  }
+  if (!offset_.is_none()) {
+    const auto offset = nv::vector(offset_, n, "offset");
+    for (Index i = 0; i < n; ++i) tau[i] += offset[i];
+  }
+  for (Index i = 0; i < n; ++i) tau[i] = nan_min(nan_max(tau[i], lo[i]), hi[i]);
+  double f = 0.0;
+  if (force_index >= 0) {
+    if (force_index >= x.size()) throw nb::value_error("force_index is outside x");
+    f = x[force_index];
+  } else if (!a_.is_none()) {
+    const auto a = nv::vector(a_, x.size(), "a");
+    double sum = 0.0;
+    for (Index j = 0; j < x.size(); ++j) sum += a[j] * x[j];
+    f = f0 - sum;
+  }
+  const double ratio = x[x.size() - 1] / unit;
+  const double at_least_0 = ratio > 0.0 ? ratio : 0.0;
+  const double s = at_least_0 < 1.0 ? at_least_0 : 1.0;
+  return nb::make_tuple(tau_obj, f, s);
+}
+
 // The names of the levels (objects with .name, .A, .b) whose residual (residuals[name]) exceeds
 // ‖A x_ref − b‖ by more than 1e-6 (1 + ‖b‖) (hqp_hybrid.formulation.base.TickProblem
 // .short_levels); a level met to 1e-6 is never short, whatever ‖b‖ is.
@@ -559,6 +604,11 @@ NB_MODULE(_kernels, mod) {
           "min(max(tau, lo), hi) entry by entry (numpy's NaN rules), a new array.");
   mod.def("affine", &affine, nb::arg("C"), nb::arg("x"), nb::arg("offset"),
           "C x + offset, a new array.");
+  mod.def("decode", &decode, nb::arg("x"), nb::arg("C").none(), nb::arg("offset").none(),
+          nb::arg("force_index"), nb::arg("a").none(), nb::arg("f0"), nb::arg("unit"),
+          nb::arg("lo"), nb::arg("hi"),
+          "(tau clipped to [lo, hi], f, s) of a QP solution x: tau = C x + offset, f = "
+          "x[force_index] or f0 - a.x, s = min(1, max(0, x[-1] / unit)).");
   mod.def("short_levels", &short_levels, nb::arg("levels"), nb::arg("residuals"),
           nb::arg("x_ref"), "Names of the levels whose residual exceeds the one at x_ref.");
   mod.def("sos_step", &sos_step, nb::arg("coef"), nb::arg("state"), nb::arg("x"),

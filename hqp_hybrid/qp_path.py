@@ -106,10 +106,11 @@ class QPPath:
                 if rest is not None:
                     result, residuals = rest
                     x, fault = result.x, "motion_level"
+                    self.last_solution = x  # (the command's x: the same variables)
                     active = result.active  # (the solver never reports an empty name)
                     short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
                     degraded = _motion_for_scale(short_levels)
-        f_cmd = problem.force_of(x)
+        tau, f_cmd, scale = problem.decode(x, tick.bounds)  # (τ within the solver's tolerance)
         short = tick.contact and abs(f_cmd - tick.force_target()) > self.safety.force_tolerance
         if short and fault is None:
             if self.safety.force_fallback:
@@ -117,7 +118,6 @@ class QPPath:
                     tick, self.backend, "fallback", "force_level", result.iterations
                 )
             fault = "force_level"
-        tau = tick.bounds.clip(problem.torque_of(x))  # within the solver's tolerance already
         return tick.command(
             tau,
             self.backend,
@@ -128,7 +128,7 @@ class QPPath:
             fault=fault,
             iterations=result.iterations,
             residuals=residuals,
-            scale=min(1.0, max(0.0, problem.scale_of(x))),
+            scale=scale,
         )
 
     def _rest(self, problem: TickProblem) -> tuple[QPResult, dict[str, float]] | None:

@@ -162,3 +162,107 @@ def test_affine_matches_the_product():
         _kernels.affine(C, x[:4], offset)
     with pytest.raises(ValueError, match="offset must have 7 entries"):
         _kernels.affine(C, x, offset[:2])
+
+
+def _decode_by_numpy(x, C, offset, force_index, a, f0, unit, lo, hi):
+    tau = (x[: lo.size] if C is None else C @ x) + (0.0 if offset is None else offset)
+    if force_index >= 0:
+        f = float(x[force_index])
+    else:
+        f = 0.0 if a is None else f0 - float(a @ x)
+    return np.minimum(np.maximum(tau, lo), hi), f, min(1.0, max(0.0, float(x[-1]) / unit))
+
+
+def test_decode_matches_its_definition():
+    """The torque (affine or a prefix of x, clipped with numpy's NaN rules), the force (an entry,
+    an affine row, or none) and the scale held to [0, 1] (a NaN scale reads 0), against numpy."""
+    rng = np.random.default_rng(7)
+    lo, hi = -rng.uniform(0.5, 2.0, size=7), rng.uniform(0.5, 2.0, size=7)
+    lo[1], hi[3] = -np.inf, np.inf
+    for trial in range(100):
+        x = rng.normal(scale=2.0, size=9)
+        x[-1] = rng.choice([-0.3, 0.0, 0.4, 1.7, 2.5, np.nan])
+        unit = float(rng.uniform(0.5, 2.0))
+        C = rng.normal(size=(7, 9))
+        offset = rng.normal(size=7)
+        a = rng.normal(size=9)
+        for args in (
+            (x, C, offset, 7, None, 0.0, unit, lo, hi),  # QP-D in contact
+            (x, C, offset, -1, None, 0.0, unit, lo, hi),  # QP-D in free mode
+            (x, None, None, -1, a, 3.5, unit, lo, hi),  # QP-K in contact
+            (x, None, None, -1, None, 0.0, unit, lo, hi),  # QP-K in free mode
+        ):
+            tau, f, s = _kernels.decode(*args)
+            tau_np, f_np, s_np = _decode_by_numpy(*args)
+            np.testing.assert_allclose(tau, tau_np, rtol=0, atol=1e-13, err_msg=str(trial))
+            assert f == pytest.approx(f_np, abs=1e-13, nan_ok=True) and s == s_np, trial
+            assert 0.0 <= s <= 1.0
+    with pytest.raises(ValueError, match="force_index"):
+        _kernels.decode(x, C, offset, 9, None, 0.0, 1.0, lo, hi)
+    with pytest.raises(ValueError, match="C must be 7x9"):
+        _kernels.decode(x, C[:, :4], offset, -1, None, 0.0, 1.0, lo, hi)
+    with pytest.raises(ValueError, match="too short"):
+        _kernels.decode(x[:3], None, None, -1, None, 0.0, 1.0, lo, hi)
+    with pytest.raises(ValueError, match="a must have 9 entries"):
+        _kernels.decode(x, None, None, -1, a[:2], 0.0, 1.0, lo, hi)
+
+
+def _recorded_ticks(path) -> list:
+    """The ticks handed to ``path.command`` from now on (the method wrapped on the instance)."""
+    ticks, command = [], path.command
+
+    def recorded(tick, letting_go=False):
+        ticks.append(tick)
+        return command(tick, letting_go)
+
+    path.command = recorded
+    return ticks
+
+
+@pytest.mark.parametrize("law", ["D", "K"])
+@pytest.mark.parametrize("contact", [False, True])
+def test_each_formulation_decodes_as_its_three_maps(law, contact):
+    """On real ticks of both laws and modes, limits binding on half of them: a formulation's
+    compiled decode gives bit for bit the clipped ``torque_of``, ``force_of`` and the scale
+    held to [0, 1] of the generic decode, at the QP's solution and at perturbed points; the
+    command's torque is the decode of the controller's ``last_solution`` (also on a tick solved
+    again in the resting order)."""
+    import hqp_hybrid as hh
+    from hqp_hybrid.formulation.base import TickProblem
+
+    robot = hh.Robot.load("panda")
+    x0 = robot.tool_pose(robot.q_home).translation
+    table = hh.Plane(point=x0, normal=(0, 0, 1))
+    gains = hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1)
+    if law == "K":
+        gains = hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1)
+    rng = np.random.default_rng(8)
+    seen = 0
+    for trial in range(12):
+        limits = 0.3 * robot.effort_limit if trial % 2 else None
+        ctrl = hh.HybridController(
+            robot, table, gains, law=law, task="pose", torque_limits=limits,
+            qp=hh.QPOptions(fast_path=False),
+        )  # fmt: skip
+        q = robot.q_home + rng.normal(scale=0.05, size=robot.nq)
+        v = rng.normal(scale=0.1, size=robot.nv)
+        pose = robot.tool_pose(q)
+        target = hh.Target(
+            position=pose.translation + rng.normal(scale=0.03, size=3),
+            rotation=pose.rotation,
+            force=10.0,
+        )
+        wrench = np.array([0.0, 0.0, 12.0 if contact else 0.0, 0.0, 0.0, 0.0])
+        path = ctrl._qp_path
+        ticks = _recorded_ticks(path)
+        cmd = ctrl.step(q, v, wrench, target)
+        assert cmd.mode == ("contact" if contact else "free") and cmd.status == "qp"
+        problem, x, bounds = path.last_problem, path.last_solution, ticks[-1].bounds
+        for point in (x, x + rng.normal(scale=0.5, size=x.size)):
+            got = problem.decode(point, bounds)
+            want = TickProblem.decode(problem, point, bounds)
+            assert got[0].tolist() == want[0].tolist(), trial
+            assert got[1:] == want[1:], trial
+        np.testing.assert_array_equal(cmd.tau, problem.decode(x, bounds)[0])
+        seen += bool(cmd.active)
+    assert seen >= 3  # some ticks bind

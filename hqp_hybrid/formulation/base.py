@@ -86,6 +86,14 @@ class TickProblem(ABC):
         """The motion scale s ∈ [0, 1] of x."""
         return float(x[-1]) / self.scale_unit
 
+    def decode(self, x: np.ndarray, bounds: Bounds) -> tuple[np.ndarray, float, float]:
+        """The command's numbers of a solution x: (τ clipped to ``bounds`` (N·m), the normal
+        force f (N), the motion scale s ∈ [0, 1]), i.e. ``bounds.clip(torque_of(x))``,
+        :meth:`force_of` and :meth:`scale_of` held to [0, 1]. The formulations answer in one
+        compiled call."""
+        s = min(1.0, max(0.0, self.scale_of(x)))
+        return bounds.clip(self.torque_of(x)), self.force_of(x), s
+
     def level_names(self) -> tuple[str, ...]:
         """The levels present this tick, in priority order."""
         return tuple(level.name for level in self.qp.levels)

@@ -68,6 +68,14 @@ class DTick(TickProblem):
     def force_of(self, x: np.ndarray) -> float:
         return float(x[-2]) if self.contact else 0.0
 
+    def decode(self, x: np.ndarray, bounds: Bounds) -> tuple[np.ndarray, float, float]:
+        # C x + τ_b clipped, f = x[n] in contact, s: one compiled call
+        force_index = self._tau_b.shape[0] if self.contact else -1
+        return _kernels.decode(
+            x, self.qp.C, self._tau_b, force_index, None, 0.0, self.scale_unit,
+            bounds.tau_lo, bounds.tau_hi,
+        )  # fmt: skip
+
     def level_names(self) -> tuple[str, ...]:
         return super().level_names() if self._names is None else self._names
 

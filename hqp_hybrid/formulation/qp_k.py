@@ -68,6 +68,13 @@ class KTick(TickProblem):
         # νᵀWh − a·x in plain floats: a numpy product costs several times more inside a tick
         return self._nu_Wh - sum(map(operator.mul, self._a_row.tolist(), x.tolist()))
 
+    def decode(self, x: np.ndarray, bounds: Bounds) -> tuple[np.ndarray, float, float]:
+        # τ = x[:n] clipped, f = νᵀWh − a·x in contact, s: one compiled call
+        return _kernels.decode(
+            x, None, None, -1, self._a_row, self._nu_Wh, self.scale_unit,
+            bounds.tau_lo, bounds.tau_hi,
+        )  # fmt: skip
+
     def level_names(self) -> tuple[str, ...]:
         return super().level_names() if self._names is None else self._names
 
