@@ -27,6 +27,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -442,10 +443,8 @@ nb::bytes sides(handle v_, handle lo_, handle hi_, double tol) {
 //   [ Sᵀ  0 ] [x] = [ 0 ]
 // by one LU with partial pivoting, or None when a pivot is at most 1e-10 of the largest (the
 // system is singular: dependent rows or x not determined) or x is not finite.
-nb::object augmented_solution(handle products_, handle rhs_, std::int64_t first,
-                              std::int64_t rows) {
-  const auto P = nv::matrix(products_, -1, -1, "products");
-  const auto r = nv::vector(rhs_, -1, "rhs");
+std::optional<Vec> augmented_x(const nv::MatrixView& P, const nv::VectorView& r,
+                               std::int64_t first, std::int64_t rows) {
   const Index N = P.cols(), p = r.size();
   if (p > P.rows() || first < 0 || rows < 0 || first + rows > p)
     throw nb::value_error("augmented_solution: the last level's rows lie outside the stack's");
@@ -457,24 +456,30 @@ nb::object augmented_solution(handle products_, handle rhs_, std::int64_t first,
   b.head(p) = r;
   const Eigen::PartialPivLU<Mat> lu(K);
   const Vec pivots = lu.matrixLU().diagonal().cwiseAbs();
-  if (!(pivots.minCoeff() > kPivotTol * pivots.maxCoeff())) return nb::none();
+  if (!(pivots.minCoeff() > kPivotTol * pivots.maxCoeff())) return std::nullopt;
   const Vec z = lu.solve(b);
-  if (!z.allFinite()) return nb::none();
-  auto [x_obj, x] = nv::new_vector(N);
-  x = z.tail(N);
+  if (!z.allFinite()) return std::nullopt;
+  return Vec(z.tail(N));
+}
+
+nb::object augmented_solution(handle products_, handle rhs_, std::int64_t first,
+                              std::int64_t rows) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const auto r = nv::vector(rhs_, -1, "rhs");
+  const std::optional<Vec> x = augmented_x(P, r, first, rows);
+  if (!x) return nb::none();
+  auto [x_obj, out] = nv::new_vector(P.cols());
+  out = *x;
   return x_obj;
 }
 
 // One solution x of a solver's stack (see hierarchy_of_stack), in one pass: ‖A_k x − b_k‖ of
 // each level (``level_rows``, after E's ``n_eq`` rows; 0 for a level without rows), and the
 // bytes of sides() of the hard rows' values G0 x.
-nb::tuple level_values(handle products_, handle rhs_, handle limits_, handle x_,
-                       std::int64_t n_eq, const std::vector<std::int64_t>& level_rows,
-                       double tol) {
-  const auto P = nv::matrix(products_, -1, -1, "products");
-  const Index N = P.cols();
-  const auto x = nv::vector(x_, N, "x");
-  const auto r = nv::vector(rhs_, -1, "rhs");
+template <class X>
+nb::tuple values_at(const nv::MatrixView& P, const nv::VectorView& r, handle limits_,
+                    const X& x, std::int64_t n_eq, const std::vector<std::int64_t>& level_rows,
+                    double tol) {
   const Index n_rows = r.size(), m = P.rows() - n_rows;
   const auto L = nv::matrix(limits_, 2, m, "limits");
   const Vec values = P * x;
@@ -493,6 +498,30 @@ nb::tuple level_values(handle products_, handle rhs_, handle limits_, handle x_,
   std::string code(static_cast<size_t>(m), '\0');
   for (Index i = 0; i < m; ++i) code[static_cast<size_t>(i)] = side_of(values[n_rows + i], L(0, i), L(1, i), tol);
   return nb::make_tuple(out, nb::bytes(code.data(), code.size()));
+}
+
+nb::tuple level_values(handle products_, handle rhs_, handle limits_, handle x_,
+                       std::int64_t n_eq, const std::vector<std::int64_t>& level_rows,
+                       double tol) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const auto x = nv::vector(x_, P.cols(), "x");
+  return values_at(P, nv::vector(rhs_, -1, "rhs"), limits_, x, n_eq, level_rows, tol);
+}
+
+// augmented_solution and level_values at its x in one call: (x, residuals, sides), or None
+// when the augmented system is singular (the caller then takes the general equality-first
+// step).
+nb::object equality_first(handle products_, handle rhs_, handle limits_, std::int64_t n_eq,
+                          const std::vector<std::int64_t>& level_rows, std::int64_t first,
+                          std::int64_t rows, double tol) {
+  const auto P = nv::matrix(products_, -1, -1, "products");
+  const auto r = nv::vector(rhs_, -1, "rhs");
+  const std::optional<Vec> x = augmented_x(P, r, first, rows);
+  if (!x) return nb::none();
+  const nb::tuple values = values_at(P, r, limits_, *x, n_eq, level_rows, tol);
+  auto [x_obj, out] = nv::new_vector(P.cols());
+  out = *x;
+  return nb::make_tuple(x_obj, values[0], values[1]);
 }
 
 }  // namespace
@@ -524,6 +553,11 @@ NB_MODULE(_certificate, m) {
   m.def("augmented_solution", &augmented_solution, nb::arg("products"), nb::arg("rhs"),
         nb::arg("first"), nb::arg("rows"),
         "x of the strict equality-first step's augmented system on a solver's stack, or None "
+        "(singular).");
+  m.def("equality_first", &equality_first, nb::arg("products"), nb::arg("rhs"),
+        nb::arg("limits"), nb::arg("n_eq"), nb::arg("level_rows"), nb::arg("first"),
+        nb::arg("rows"), nb::arg("tol"),
+        "(x, residuals, sides) of augmented_solution and level_values at its x, or None "
         "(singular).");
   m.def("level_values", &level_values, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
         nb::arg("x"), nb::arg("n_eq"), nb::arg("level_rows"), nb::arg("tol"),

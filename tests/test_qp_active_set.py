@@ -552,3 +552,69 @@ def test_the_equality_first_step_is_the_null_space_recursion():
     stack = Stack(N, (1, 2), 0, 0)
     assert validate(loose, N, (1, 2), 0, 0, stack).bad is None
     assert _augmented_solution(stack) is None
+
+
+def test_the_merged_equality_first_call_is_its_two_steps():
+    """``_certificate.equality_first`` gives bit for bit the augmented solution and the level
+    values at it of the two separate calls, with inequalities some of which bind at that x,
+    and None where the augmented system is singular (dependent rows): the solver then takes
+    the SVD recursion (next test)."""
+    from hqp_hybrid.qp import _certificate
+    from hqp_hybrid.qp.unconstrained import _augmented_solution
+
+    rng = np.random.default_rng(14)
+    rows = (1, 0, 3, N)
+    for trial in range(40):
+        levels = [Level(f"L{k}", rng.normal(size=(r, N)), rng.normal(size=r)) for k, r in
+                  enumerate(rows)]  # fmt: skip
+        C = rng.normal(size=(P, N))
+        l, u = -np.ones(P), np.ones(P) * rng.uniform(0.2, 3.0)  # noqa: E741
+        prob = Problem(levels=levels, E=rng.normal(size=(1, N)), e=rng.normal(size=1), C=C,
+                       l=l, u=u)  # fmt: skip
+        stack = Stack(N, rows, 1, P)
+        assert validate(prob, N, rows, 1, P, stack).bad is None
+        last = stack.live[-1]
+        found = _certificate.equality_first(
+            stack.products, stack.rhs, stack.limits, 1, rows, stack.starts[last], rows[last],
+            1e-9,
+        )  # fmt: skip
+        x = _augmented_solution(stack)
+        residuals, code = _certificate.level_values(
+            stack.products, stack.rhs, stack.limits, x, 1, rows, 1e-9
+        )
+        assert found[0].tolist() == x.tolist(), trial
+        assert found[1] == residuals and found[2] == code, trial
+    # dependent rows (E repeated as level 0): the merged call declines
+    E, e = rng.normal(size=(1, N)), rng.normal(size=1)
+    below = Level("L1", rng.normal(size=(N, N)), rng.normal(size=N))
+    dependent = Problem(levels=[Level("L0", E, e), below], E=E, e=e)
+    stack = Stack(N, (1, N), 1, 0)
+    assert validate(dependent, N, (1, N), 1, 0, stack).bad is None
+    none = _certificate.equality_first(
+        stack.products, stack.rhs, stack.limits, 1, (1, N), stack.starts[1], N, 1e-9
+    )
+    assert none is None and _augmented_solution(stack) is None
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_level_decided_above_does_not_move_the_equality_first_x(seed):
+    """Where the augmented system is singular, the SVD recursion runs: a level that the levels
+    above already decide (E repeated as level 0: its rows have no influence left, A Z ≈ 1e-16)
+    leaves x and the basis as they are, and the level below reaches its optimum in null(E),
+    against the recursion written out in numpy; the solver answers the same point. (A rank
+    taken relative to the rounding noise of A Z once moved x by O(1) there and took a direction
+    from the level below: residual 2.37 against the optimum's 0.063 at seed 14.)"""
+    from hqp_hybrid.qp.unconstrained import equality_solution
+
+    rng = np.random.default_rng(100 + seed)
+    E, e = rng.normal(size=(1, N)), rng.normal(size=1)
+    A1, b1 = rng.normal(size=(N, N)), rng.normal(size=N)
+    Z = np.linalg.svd(E)[2][1:].T
+    x0 = np.linalg.lstsq(E, e, rcond=None)[0]
+    want = x0 + Z @ np.linalg.lstsq(A1 @ Z, b1 - A1 @ x0, rcond=None)[0]
+    x = equality_solution(E, e, (E, A1), (e, b1), (1.0, 1.0), True)
+    np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-9)
+    dependent = Problem(levels=[Level("L0", E, e), Level("L1", A1, b1)], E=E, e=e)
+    result = HierarchicalSolver(N, (1, N), n_eq=1, n_ineq=0).solve(dependent)
+    assert result.ok and result.status == "solved"
+    np.testing.assert_allclose(result.x, want, rtol=1e-9, atol=1e-9)

@@ -199,17 +199,9 @@ class HierarchicalSolver:
         # active-set start with an empty working set; skipped right after a tick whose optimum
         # had active rows (limits that bind tend to keep binding: the step would be wasted)
         if self.settings.equality_first and not self._last_active:
-            x = equality_solution(
-                checked.E,
-                checked.e,
-                checked.A,
-                checked.b,
-                checked.weights,
-                strict,
-                stack,
-            )
-            if x is not None:  # (finite) the levels' residuals and the hard rows' sides at x
-                residuals, code = self._values(x)
+            found = self._equality_first(checked, strict)
+            if found is not None:  # (x finite) the levels' residuals and the sides at x
+                x, residuals, code = found
                 active, _, beyond = self._sides(code, self._names(problem))
                 if not beyond:  # (no row leaves its limits)
                     return self._result(x, "solved", checked, n_levels, active, 0, residuals)
@@ -287,6 +279,33 @@ class HierarchicalSolver:
             solved = next(n for n, xk in history if xk is x)
             status = "failed"
         return self._finish(x, status, checked, problem, hard, solved, iterations, x_band=x_band)
+
+    def _equality_first(
+        self, checked: Checked, strict: bool
+    ) -> tuple[FloatArray, tuple[float, ...], bytes] | None:
+        """The hierarchy's x with no inequality held (:mod:`~hqp_hybrid.qp.unconstrained`),
+        with the levels' residuals and the hard rows' sides there (see :meth:`_values`); None
+        when that step fails. Strict, in one compiled call (the augmented KKT system and the
+        values at its x, ``_certificate.equality_first``), the SVD recursion only when that
+        system is singular."""
+        stack = self._stack
+        kkt = True
+        if strict and stack.live:
+            last = stack.live[-1]
+            found = _certificate.equality_first(
+                stack.products, stack.rhs, stack.limits, self.n_eq, self.level_rows,
+                stack.starts[last], stack.level_rows[last], self.settings.active_tol,
+            )  # fmt: skip
+            if found is not None:
+                return found
+            kkt = False  # (singular: the same system would be solved again)
+        x = equality_solution(
+            checked.E, checked.e, checked.A, checked.b, checked.weights, strict, stack, kkt
+        )
+        if x is None:
+            return None
+        residuals, code = self._values(x)
+        return x, residuals, code
 
     def _certified(
         self, hard: HardRows, ws: WorkingSet, band: Band | None

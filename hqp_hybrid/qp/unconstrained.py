@@ -33,14 +33,21 @@ _PIVOT_TOL = 1e-10  # LU pivots smaller than this (relative) mean a singular KKT
 
 
 def _lstsq_null(
-    M: FloatArray, r: FloatArray, need_null: bool
+    M: FloatArray, r: FloatArray, need_null: bool, scale: float = 0.0
 ) -> tuple[FloatArray, FloatArray | None] | None:
-    """Minimum-norm z minimising ‖M z − r‖ and an orthonormal basis of null(M) (columns)."""
+    """Minimum-norm z minimising ‖M z − r‖ and an orthonormal basis of null(M) (columns).
+
+    ``scale``: the norm of the level's own rows (M = A Z). When M's largest singular value is
+    at most ``_RANK_TOL`` times it, the level has no influence left on the free directions (it
+    is decided by the levels above, as in the cascade's skip): z = 0 and the whole basis is
+    null. Else the rank counts the singular values above ``_RANK_TOL`` times the largest: taken
+    relative to a numerically zero M, that rank was 1, and a step along a direction of rounding
+    noise moved x by O(1) and took that direction from the levels below."""
     out = svd(M)
     if out is None:
         return None
     U, S, Vt = out
-    k = rank(S, _RANK_TOL)
+    k = 0 if not S.size or float(S[0]) <= _RANK_TOL * scale else rank(S, _RANK_TOL)
     z = Vt[:k].T @ ((U[:, :k].T @ r) / S[:k])
     return z, (Vt[k:].T if need_null else None)
 
@@ -144,14 +151,16 @@ def equality_solution(
     weights: tuple[float, ...],
     strict: bool,
     stack: Stack | None = None,
+    kkt: bool = True,
 ) -> FloatArray | None:
     """x of the hierarchy (E x = e hard; levels A_k x ≈ b_k) ignoring every inequality,
     finite.
 
     Returns None when a factorisation fails or x is not finite (the caller then runs the full
-    cascade). ``stack``: the same data stacked (see :func:`kkt_solution`).
+    cascade). ``stack``: the same data stacked (see :func:`kkt_solution`). ``kkt=False`` skips
+    the KKT solve (the caller found its system singular already) for the SVD recursion.
     """
-    x = kkt_solution(E, e, A, b, weights, strict, stack)
+    x = kkt_solution(E, e, A, b, weights, strict, stack) if kkt else None
     if x is not None:
         return x
     n = A[0].shape[1] if A else E.shape[1]
@@ -169,7 +178,8 @@ def equality_solution(
         for i, k in enumerate(levels):
             if Z.shape[1] == 0:
                 break
-            out = _lstsq_null(A[k] @ Z, b[k] - A[k] @ x, i + 1 < len(levels))
+            scale = float(np.linalg.norm(A[k]))  # (Frobenius)
+            out = _lstsq_null(A[k] @ Z, b[k] - A[k] @ x, i + 1 < len(levels), scale)
             if out is None:
                 return None
             z, Z_next = out
