@@ -236,6 +236,23 @@ double gravity_margin(handle g_, handle limits_) {
 double nan_max(double a, double b) { return std::isnan(a) || std::isnan(b) ? NAN : (a < b ? b : a); }
 double nan_min(double a, double b) { return std::isnan(a) || std::isnan(b) ? NAN : (b < a ? b : a); }
 
+// The joint-limit flags of one tick (hqp_hybrid.controller): bit 0 when some |vᵢ| > v_max,i,
+// bit 1 when some qᵢ < q_min,i or qᵢ > q_max,i. A NaN compares false: never flagged (an
+// infinite limit never binds).
+std::int64_t joint_flags(handle q_, handle v_, handle q_min_, handle q_max_, handle v_max_) {
+  const auto q = nv::vector(q_, -1, "q");
+  const auto v = nv::vector(v_, -1, "v");
+  const auto q_min = nv::vector(q_min_, q.size(), "q_min");
+  const auto q_max = nv::vector(q_max_, q.size(), "q_max");
+  const auto v_max = nv::vector(v_max_, v.size(), "v_max");
+  std::int64_t flags = 0;
+  for (Index i = 0; i < v.size(); ++i)
+    if (std::abs(v[i]) > v_max[i]) flags |= 1;
+  for (Index i = 0; i < q.size(); ++i)
+    if (q[i] < q_min[i] || q[i] > q_max[i]) flags |= 2;
+  return flags;
+}
+
 // min(max(tau, lo), hi), entry by entry, as a new array (hqp_hybrid.bounds.Bounds.clip).
 nb::object clip(handle tau_, handle lo_, handle hi_) {
   const auto tau = nv::vector(tau_, -1, "tau");
@@ -600,6 +617,9 @@ NB_MODULE(_kernels, mod) {
           "Whether q is within tolerance of predicted (and has); predicted = q + v dt after.");
   mod.def("gravity_margin", &gravity_margin, nb::arg("g"), nb::arg("limits"),
           "min over joints of 1 - |g_i| / limits_i.");
+  mod.def("joint_flags", &joint_flags, nb::arg("q"), nb::arg("v"), nb::arg("q_min"),
+          nb::arg("q_max"), nb::arg("v_max"),
+          "Bit 0: some |v_i| > v_max_i; bit 1: some q_i outside [q_min_i, q_max_i] (NaN never).");
   mod.def("clip", &clip, nb::arg("tau"), nb::arg("lo"), nb::arg("hi"),
           "min(max(tau, lo), hi) entry by entry (numpy's NaN rules), a new array.");
   mod.def("affine", &affine, nb::arg("C"), nb::arg("x"), nb::arg("offset"),

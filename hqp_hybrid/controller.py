@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import math
-import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -193,11 +192,14 @@ class HybridController:
         )
         self._gains = config.resolved_gains()
         self._margin = TorqueMargin(robot, self._gains.km)
-        # the URDF's joint speed limits (rad/s), a joint without one (0 or inf) never flagged
-        self._speed_limit = [
-            lim if math.isfinite(lim) and lim > 0.0 else math.inf
-            for lim in robot.velocity_limit.tolist()
-        ]
+        # the URDF's joint speed limits (rad/s), a joint without one (0 or inf) never flagged,
+        # and its position limits (rad, m) on the coordinates of one-coordinate joints (a
+        # continuous joint's cos/sin pair, or a joint without limits, never flagged)
+        self._speed_limit = np.array(
+            [lim if math.isfinite(lim) and lim > 0.0 else math.inf
+             for lim in robot.velocity_limit.tolist()]
+        )  # fmt: skip
+        self._q_min, self._q_max = _position_limits(robot)
         sensing = config.sensing
         self._sensing = None if sensing is None else WrenchConditioner(sensing, config.dt)
         self._continuity = Continuity(
@@ -412,9 +414,11 @@ class HybridController:
                 except _Singular:
                     cmd = self._safe(state, v, "singular")
                 cmd = self._after_control(cmd, cond)
-        # (a NaN speed compares False: the nonfinite_v command is not flagged for it)
-        if any(map(operator.gt, map(abs, v.tolist()), self._speed_limit)):
-            cmd = with_changes(cmd, flags=(*cmd.flags, "joint_speed"))
+        # (a NaN compares False: the nonfinite_q / _v command is not flagged for it)
+        limits = _kernels.joint_flags(q, v, self._q_min, self._q_max, self._speed_limit)
+        if limits:
+            names = ("joint_speed",) * (limits & 1) + ("joint_position",) * (limits >> 1 & 1)
+            cmd = with_changes(cmd, flags=(*cmd.flags, *names))
         self._tau_prev = cmd.tau
         return cmd
 
@@ -606,3 +610,17 @@ def _finite_target(target: Target) -> bool:
         target.rotation,
         target.angular_velocity,
     )
+
+
+def _position_limits(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """The URDF's position limits of each q coordinate that ``"joint_position"`` checks (those
+    of joints with one coordinate, nq = nv = 1); ∓inf elsewhere (never flagged)."""
+    lo = np.full(robot.nq, -np.inf)
+    hi = np.full(robot.nq, np.inf)
+    for joint in robot.model.joints[1:]:
+        if joint.nq == 1 and joint.nv == 1:
+            i = joint.idx_q
+            lo[i], hi[i] = robot.position_lower[i], robot.position_upper[i]
+    lo[~np.isfinite(lo)] = -np.inf  # (a NaN limit is none)
+    hi[~np.isfinite(hi)] = np.inf
+    return lo, hi

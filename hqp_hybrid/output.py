@@ -55,7 +55,9 @@ class Command:
             the tool off the surface within the limits, or, while pressing, the arm cannot hold
             its own weight there, ``torque_margin`` < 0: contact mode kept); ``"joint_speed"``
             (some |q̇ᵢ| above the URDF's speed limit of joint i: a real arm would stop on it;
-            the controller keeps these limits only with :class:`~hqp_hybrid.JointLimits`).
+            the controller keeps these limits only with :class:`~hqp_hybrid.JointLimits`);
+            ``"joint_position"`` (some qᵢ outside the URDF's position limits of its joint,
+            revolute or prismatic: the same).
     """
 
     tau: np.ndarray

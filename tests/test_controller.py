@@ -444,3 +444,58 @@ def test_a_joint_above_its_urdf_speed_limit_is_flagged(panda, solver):
     v[1] = 3.0
     cmd = ctrl.step(panda.q_home.copy(), v, np.full(6, np.nan), target)
     assert cmd.fault is not None and "joint_speed" in cmd.flags, (cmd.fault, cmd.flags)
+
+
+@pytest.mark.parametrize("solver", ["qp", "closed-form"])
+def test_a_joint_outside_its_urdf_position_limits_is_flagged(panda, solver):
+    """``joint_position`` names a tick whose q lies outside the URDF's position limits of some
+    joint (the Panda's datasheet: ±2.8973 rad on joints 1, 3, 5, 7; [−1.7628, 1.7628] on 2,
+    [−3.0718, −0.0698] on 4, [−0.0175, 3.7525] on 6), either side, and not just inside them;
+    with ``joint_speed`` when both hold; never on a NaN q (that tick's fault is
+    ``nonfinite_q``)."""
+    surface, x = table_at_tool(panda)
+    lower = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
+    upper = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
+    for joint in (0, 3, 5):
+        for limit, out in ((lower[joint], -1e-3), (upper[joint], 1e-3)):
+            for step, flagged in ((out, True), (-out, False)):
+                ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+                q, v, wrench, target = pressing_tick(panda, x)
+                q = q.copy()
+                q[joint] = limit + step
+                cmd = ctrl.step(q, v, wrench, target)
+                assert ("joint_position" in cmd.flags) == flagged, (joint, limit, step, cmd.flags)
+                assert "joint_speed" not in cmd.flags
+    ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+    q, v, wrench, target = pressing_tick(panda, x, v=np.full(panda.nv, 3.0))
+    q = q.copy()
+    q[0] = 3.0
+    cmd = ctrl.step(q, v, wrench, target)
+    assert {"joint_speed", "joint_position"} <= set(cmd.flags), cmd.flags
+    ctrl = hh.HybridController(panda, surface, law="D", task="position", solver=solver)
+    q = np.full(panda.nq, np.nan)
+    cmd = ctrl.step(q, np.zeros(panda.nv), wrench, target)
+    assert cmd.fault == "nonfinite_q" and "joint_position" not in cmd.flags
+
+
+def test_joint_flags_match_their_definition():
+    """The compiled check of both flags against numpy's comparisons, NaN entries and infinite
+    limits included (neither ever flags)."""
+    from hqp_hybrid import _kernels
+
+    rng = np.random.default_rng(9)
+    lo, hi = -rng.uniform(0.5, 2.0, 7), rng.uniform(0.5, 2.0, 7)
+    lo[2], hi[4] = -np.inf, np.inf
+    v_max = rng.uniform(1.0, 3.0, 7)
+    v_max[5] = np.inf
+    for _ in range(300):
+        q = rng.uniform(-2.5, 2.5, 7)
+        v = rng.uniform(-3.5, 3.5, 7)
+        q[rng.integers(7)] = rng.choice([np.nan, 0.0])
+        v[rng.integers(7)] = rng.choice([np.nan, 0.0])
+        with np.errstate(invalid="ignore"):
+            speed = bool((np.abs(v) > v_max).any())
+            position = bool(((q < lo) | (q > hi)).any())
+        assert _kernels.joint_flags(q, v, lo, hi, v_max) == int(speed) | 2 * int(position)
+    with pytest.raises(ValueError, match="q_max must have 7 entries"):
+        _kernels.joint_flags(q, v, lo, hi[:3], v_max)

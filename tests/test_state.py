@@ -172,3 +172,18 @@ def test_bad_descriptions_are_named(robots):
     ):
         with pytest.raises(ValueError, match=message):
             _dynamics.Dynamics(**{**one, key: value})
+
+
+def test_position_flag_limits_skip_a_continuous_joint(tmp_path):
+    """``joint_position`` checks the coordinates of one-coordinate joints against the URDF's
+    limits (j1: ±2 rad, j2: ±0.2 m) and never the cos/sin pair of a continuous joint."""
+    from hqp_hybrid.controller import _position_limits
+
+    robot = _oblique(tmp_path, "continuous")
+    assert robot.nq == 4 and robot.nv == 3
+    lo, hi = _position_limits(robot)
+    np.testing.assert_array_equal(lo, [-2.0, -0.2, -np.inf, -np.inf])
+    np.testing.assert_array_equal(hi, [2.0, 0.2, np.inf, np.inf])
+    lo, hi = _position_limits(_oblique(tmp_path, "revolute"))
+    np.testing.assert_array_equal(lo, [-2.0, -0.2, -2.0])
+    np.testing.assert_array_equal(hi, [2.0, 0.2, 2.0])
