@@ -284,7 +284,7 @@ class HierarchicalSolver:
         self, checked: Checked, strict: bool
     ) -> tuple[FloatArray, tuple[float, ...], bytes] | None:
         """The hierarchy's x with no inequality held (:mod:`~hqp_hybrid.qp.unconstrained`),
-        with the levels' residuals and the hard rows' sides there (see :meth:`_values`); None
+        with the levels' residuals and the hard rows' sides there (as ``_values`` gives them); None
         when that step fails. Strict, in one compiled call (the augmented KKT system and the
         values at its x, ``_certificate.equality_first``), the SVD recursion only when that
         system is singular."""
