@@ -19,6 +19,7 @@ Writes ``OUT.jsonl`` (one line per run), ``OUT.md`` (the table, with a verdict p
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import json
 import multiprocessing as mp
@@ -151,6 +152,31 @@ def verdict(qp: dict, clipped: dict) -> str:
     return "win" if qp["force_rms"] * 1.5 < clipped["force_rms"] else "tie"
 
 
+@functools.cache
+def _start_gravity(robot_name: str, point: int) -> tuple[np.ndarray, np.ndarray]:
+    """g(q) (N·m) at the cell's start pose (the IK settle pose above its table point, as the
+    runner makes it) and the URDF's torque limits."""
+    import pinocchio as pin
+
+    from hqp_hybrid.sim.runner import initial_configuration
+
+    scenario = cell_scenario(robot_name, 1.0, 1.0, point, "qp")
+    q, _ = initial_configuration(scenario.robot, scenario)
+    model = scenario.robot.model
+    g = pin.computeGeneralizedGravity(model, model.createData(), q)
+    return np.array(g), scenario.robot.effort_limit
+
+
+def start_margin(robot_name: str, point: int, cap: float) -> float:
+    """The capped arm's gravity-torque margin at the cell's start pose, min over joints of
+    1 − |gᵢ(q)| / (cap τ_max,i) (the controller's ``Command.torque_margin`` there): below 0
+    the arm cannot hold itself at rest in free space before the touchdown."""
+    from hqp_hybrid.margin import gravity_margin
+
+    g, limits = _start_gravity(robot_name, point)
+    return gravity_margin(g, cap * limits)
+
+
 def timing(scaled: dict) -> str:
     """Which timing the time-scaled run found feasible: ``"nominal"`` (it completed with the
     scale at 1 all along the slide and in the nominal time, within a tick and 1 %),
@@ -162,7 +188,7 @@ def timing(scaled: dict) -> str:
     return "nominal" if nominal else "slower"
 
 
-def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
+def target_checks(cells: dict[str, dict], margin: float | None = None) -> dict[str, bool | None]:
     """The map's targets in one cell (``cells``: its rows by variant), each True (met), False
     (missed) or None (the cell is not of the target's kind):
 
@@ -172,15 +198,23 @@ def target_checks(cells: dict[str, dict]) -> dict[str, bool | None]:
     - ``slower_held``: where clipping is off by more than 0.2 N RMS and only a slower timing is
       feasible, the time-scaled QP holds 0.05 N RMS and 0.05 mm from the path with no mode
       switch beyond touchdown and lift-off;
-    - ``none_reported``: where no timing is feasible, the QP's ticks say so (degraded ticks).
+    - ``none_reported``: where no timing is feasible, the QP's ticks say so (degraded ticks);
+    - ``soft_touchdown``: where the capped arm cannot hold itself at its start pose (``margin``,
+      :func:`start_margin`, below 0), the default QP's touchdown peak is at most 0.6× the
+      clipped law's, with no contact chatter (at most 2 mode switches: touchdown and
+      lift-off).
     """
     qp, scaled, clipped = (cells.get(v) for v in VARIANTS)
     out: dict[str, bool | None] = dict.fromkeys(
-        ("not_lost", "nominal_3x", "slower_held", "none_reported")
+        ("not_lost", "nominal_3x", "slower_held", "none_reported", "soft_touchdown")
     )
     if qp is None or clipped is None or "error" in qp or "error" in clipped:
         return out
     out["not_lost"] = verdict(qp, clipped) != "lose"
+    if margin is not None and margin < 0.0:
+        out["soft_touchdown"] = (
+            qp["touchdown_peak"] <= 0.6 * clipped["touchdown_peak"] and qp["mode_switches"] <= 2
+        )
     if scaled is None or "error" in scaled:
         return out
     kind, off = timing(scaled), clipped["force_rms"] > 0.2
@@ -217,16 +251,21 @@ def held(run: dict) -> bool:
     )
 
 
-def targets_table(rows: list[dict]) -> str:
-    """Per robot, how many cells of each kind meet their target (:func:`target_checks`), and
-    how many runs of each variant went over the URDF's joint speed limits (:data:`OVER_SPEED`;
-    not a target of the map's verdicts, which the simulator would let pass: a real arm stops)."""
+def targets_table(
+    rows: list[dict], margin: Callable[[str, int, float], float] = start_margin
+) -> str:
+    """Per robot, how many cells of each kind meet their target (:func:`target_checks`, each
+    cell's start-pose ``margin(robot, point, cap)``), and how many runs of each variant went
+    over the URDF's joint speed limits (:data:`OVER_SPEED`; not a target of the map's verdicts,
+    which the simulator would let pass: a real arm stops)."""
     cells = by_cell(rows)
     names = {
         "not_lost": "default QP not losing",
         "nominal_3x": "nominal timing, clipped off > 0.2 N: QP 3× better",
         "slower_held": "only slower timing, clipped off > 0.2 N: 0.05 N, 0.05 mm",
         "none_reported": "no timing: degradation reported",
+        "soft_touchdown": "arm that cannot hold itself at its start pose: touchdown peak ≤ 0.6× "
+        "clipped's, ≤ 2 switches",
     }
     robots = sorted({key[0] for key in cells})
     head = (
@@ -240,7 +279,11 @@ def targets_table(rows: list[dict]) -> str:
     for name, text in names.items():
         counts = []
         for robot in robots:
-            checks = [target_checks(c)[name] for key, c in cells.items() if key[0] == robot]
+            checks = [
+                target_checks(c, margin(robot, key[3], key[1]))[name]
+                for key, c in cells.items()
+                if key[0] == robot
+            ]
             kind = [x for x in checks if x is not None]
             counts.append(f"{sum(kind)} of {len(kind)}")
         lines.append(f"| {text} | " + " | ".join(counts) + " |")

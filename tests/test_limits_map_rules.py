@@ -86,6 +86,7 @@ def test_a_cell_is_held_to_the_target_of_its_kind() -> None:
         "nominal_3x": True,
         "slower_held": None,
         "none_reported": None,
+        "soft_touchdown": None,  # (no start-pose margin given)
     }
     assert not lm.target_checks(cell(row(force_rms=0.31), row(), off))["nominal_3x"]
     # clipping within 0.2 N: no such target
@@ -125,7 +126,7 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
             scaled = row(force_rms=0.01, path_rms_mm=scaled_path, slide_time=4.0)
             rows.append({**key, **scaled, "variant": "qp+time scaling"})
             rows.append({**key, **row(force_rms=1.0), "variant": "clipped"})
-    text = lm.targets_table(rows)
+    text = lm.targets_table(rows, margin=lambda *_: 0.5)  # (arms that hold themselves)
     lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines()}
     assert lines["default QP not losing"].endswith("| 2 of 2 | 0 of 2 |")
     slower = next(v for k, v in lines.items() if k.startswith("only slower"))
@@ -137,13 +138,59 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
         r["max_speed_ratio"] = 1.02 if r["robot"] == "panda" else 1.021
         r["path_rms_mm"] = min(r["path_rms_mm"], 0.05)
     lines = {
-        line.split(" | ")[0].lstrip("| "): line for line in lm.targets_table(rows).splitlines()
+        line.split(" | ")[0].lstrip("| "): line
+        for line in lm.targets_table(rows, margin=lambda *_: 0.5).splitlines()
     }
     speed = next(v for k, v in lines.items() if k.startswith("clipped: runs over"))
     assert speed.endswith("| 0 of 2 | 2 of 2 |")
     # held: the time-scaled runs (0.01 N) on both robots but the xArm7's over its speed limits
     scaled = next(v for k, v in lines.items() if k.startswith("qp+time scaling: runs held"))
     assert scaled.endswith("| 2 of 2 | 0 of 2 |")
+
+
+def test_a_soft_touchdown_is_held_where_the_arm_cannot_hold_itself() -> None:
+    """Only where the start pose's margin is below 0: the QP's touchdown peak at most 0.6× the
+    clipped law's, and at most 2 mode switches; the targets table counts those cells."""
+
+    def cell(qp_peak: float, switches: int = 2) -> dict:
+        clipped = row(touchdown_peak=50.0)
+        return {"qp": row(touchdown_peak=qp_peak, mode_switches=switches), "clipped": clipped}
+
+    assert lm.target_checks(cell(30.0), margin=-0.1)["soft_touchdown"]
+    assert not lm.target_checks(cell(30.0 + 1e-9), margin=-0.1)["soft_touchdown"]
+    assert not lm.target_checks(cell(10.0, switches=3), margin=-0.1)["soft_touchdown"]
+    for margin in (0.0, 0.2, None):  # an arm that holds itself (or no margin): not of the kind
+        assert lm.target_checks(cell(60.0), margin=margin)["soft_touchdown"] is None
+    rows = []
+    for cap, peak in ((0.18, 20.0), (0.2, 40.0), (0.4, 60.0)):
+        key = dict(robot="panda", cap=cap, freq=1.0, point=0)
+        rows.append({**key, **row(touchdown_peak=peak), "variant": "qp"})
+        rows.append({**key, **row(touchdown_peak=50.0), "variant": "clipped"})
+    table = lm.targets_table(rows, margin=lambda robot, point, cap: 0.3 if cap > 0.3 else -0.1)
+    line = next(x for x in table.splitlines() if "cannot hold itself" in x)
+    assert line.endswith("| 1 of 2 |")
+
+
+def test_the_start_margin_is_the_gravity_margin_of_the_start_pose() -> None:
+    """The margin against pinocchio's RNEA at rest (not its gravity call) on the runner's IK
+    start pose, with numpy's arithmetic; the Panda's settle pose needs between 0.20× and 0.22×
+    of its URDF limits to hold itself, the xArm7's between 0.30× and 0.40×."""
+    import numpy as np
+    import pinocchio as pin
+
+    from hqp_hybrid.sim.runner import initial_configuration
+
+    for robot_name in ("panda", "xarm7"):
+        scenario = lm.cell_scenario(robot_name, 1.0, 1.0, 0, "qp")
+        robot = scenario.robot
+        q, _ = initial_configuration(robot, scenario)
+        zero = np.zeros(robot.nv)
+        g = pin.rnea(robot.model, robot.model.createData(), q, zero, zero)
+        for cap in lm.CAPS:
+            want = 1.0 - float(np.max(np.abs(g) / (cap * robot.effort_limit)))
+            assert lm.start_margin(robot_name, 0, cap) == pytest.approx(want, abs=1e-12)
+    assert lm.start_margin("panda", 0, 0.20) < 0.0 < lm.start_margin("panda", 0, 0.22)
+    assert lm.start_margin("xarm7", 0, 0.30) < 0.0 < lm.start_margin("xarm7", 0, 0.40)
 
 
 def test_a_resumed_map_runs_only_the_jobs_it_does_not_hold(tmp_path) -> None:
