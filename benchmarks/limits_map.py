@@ -94,6 +94,7 @@ def run_scenario(scenario, out: dict) -> dict:
         return {**out, "error": f"{type(exc).__name__}: {exc}"[:200]}
     m = log.metrics()
     slide = log.mask("slide")
+    before = log.mask("settle") | log.mask("approach") | log.mask("ramp")
     # joint speeds against the URDF's limits (the simulator does not enforce them; a real arm
     # would stop on them): the largest ratio of the run and the time spent above 1
     speed = np.max(np.abs(log.v) / scenario.robot.velocity_limit, axis=1)
@@ -105,6 +106,9 @@ def run_scenario(scenario, out: dict) -> dict:
         "tangential_rms_mm": m.tangential_rms_mm,
         "normal_rms_mm": m.normal_rms_mm,
         "touchdown_peak": m.touchdown_peak,
+        # the largest f_n before the slide (settle, approach, ramp): also an arm that fell onto
+        # the surface before its approach (touchdown_peak counts from the approach on)
+        "pre_slide_peak": float(log.f_n[before].max()) if before.any() else 0.0,
         "max_fn": float(log.f_n.max()),
         "mode_switches": m.mode_switches,
         "min_scale": m.min_scale,
@@ -200,9 +204,10 @@ def target_checks(cells: dict[str, dict], margin: float | None = None) -> dict[s
       switch beyond touchdown and lift-off;
     - ``none_reported``: where no timing is feasible, the QP's ticks say so (degraded ticks);
     - ``soft_touchdown``: where the capped arm cannot hold itself at its start pose (``margin``,
-      :func:`start_margin`, below 0), the default QP's touchdown peak is at most 0.6× the
+      :func:`start_margin`, below 0), the default QP's largest f_n before the slide (the
+      touchdown, also an arm's fall onto the surface before its approach) is at most 0.6× the
       clipped law's, with no contact chatter (at most 2 mode switches: touchdown and
-      lift-off).
+      lift-off); None for rows without that peak.
     """
     qp, scaled, clipped = (cells.get(v) for v in VARIANTS)
     out: dict[str, bool | None] = dict.fromkeys(
@@ -211,9 +216,10 @@ def target_checks(cells: dict[str, dict], margin: float | None = None) -> dict[s
     if qp is None or clipped is None or "error" in qp or "error" in clipped:
         return out
     out["not_lost"] = verdict(qp, clipped) != "lose"
-    if margin is not None and margin < 0.0:
+    peaks = "pre_slide_peak" in qp and "pre_slide_peak" in clipped
+    if margin is not None and margin < 0.0 and peaks:
         out["soft_touchdown"] = (
-            qp["touchdown_peak"] <= 0.6 * clipped["touchdown_peak"] and qp["mode_switches"] <= 2
+            qp["pre_slide_peak"] <= 0.6 * clipped["pre_slide_peak"] and qp["mode_switches"] <= 2
         )
     if scaled is None or "error" in scaled:
         return out
@@ -264,8 +270,8 @@ def targets_table(
         "nominal_3x": "nominal timing, clipped off > 0.2 N: QP 3× better",
         "slower_held": "only slower timing, clipped off > 0.2 N: 0.05 N, 0.05 mm",
         "none_reported": "no timing: degradation reported",
-        "soft_touchdown": "arm that cannot hold itself at its start pose: touchdown peak ≤ 0.6× "
-        "clipped's, ≤ 2 switches",
+        "soft_touchdown": "arm that cannot hold itself at its start pose: peak f_n before the "
+        "slide ≤ 0.6× clipped's, ≤ 2 switches",
     }
     robots = sorted({key[0] for key in cells})
     head = (

@@ -149,23 +149,26 @@ def test_the_targets_table_counts_cells_per_robot() -> None:
 
 
 def test_a_soft_touchdown_is_held_where_the_arm_cannot_hold_itself() -> None:
-    """Only where the start pose's margin is below 0: the QP's touchdown peak at most 0.6× the
-    clipped law's, and at most 2 mode switches; the targets table counts those cells."""
+    """Only where the start pose's margin is below 0: the QP's largest f_n before the slide at
+    most 0.6× the clipped law's, and at most 2 mode switches; the targets table counts those
+    cells."""
 
     def cell(qp_peak: float, switches: int = 2) -> dict:
-        clipped = row(touchdown_peak=50.0)
-        return {"qp": row(touchdown_peak=qp_peak, mode_switches=switches), "clipped": clipped}
+        clipped = row(pre_slide_peak=50.0)
+        return {"qp": row(pre_slide_peak=qp_peak, mode_switches=switches), "clipped": clipped}
 
     assert lm.target_checks(cell(30.0), margin=-0.1)["soft_touchdown"]
     assert not lm.target_checks(cell(30.0 + 1e-9), margin=-0.1)["soft_touchdown"]
     assert not lm.target_checks(cell(10.0, switches=3), margin=-0.1)["soft_touchdown"]
     for margin in (0.0, 0.2, None):  # an arm that holds itself (or no margin): not of the kind
         assert lm.target_checks(cell(60.0), margin=margin)["soft_touchdown"] is None
+    old = {"qp": row(touchdown_peak=10.0), "clipped": row(touchdown_peak=50.0)}  # (no such peak)
+    assert lm.target_checks(old, margin=-0.1)["soft_touchdown"] is None
     rows = []
     for cap, peak in ((0.18, 20.0), (0.2, 40.0), (0.4, 60.0)):
         key = dict(robot="panda", cap=cap, freq=1.0, point=0)
-        rows.append({**key, **row(touchdown_peak=peak), "variant": "qp"})
-        rows.append({**key, **row(touchdown_peak=50.0), "variant": "clipped"})
+        rows.append({**key, **row(pre_slide_peak=peak), "variant": "qp"})
+        rows.append({**key, **row(pre_slide_peak=50.0), "variant": "clipped"})
     table = lm.targets_table(rows, margin=lambda robot, point, cap: 0.3 if cap > 0.3 else -0.1)
     line = next(x for x in table.splitlines() if "cannot hold itself" in x)
     assert line.endswith("| 1 of 2 |")
