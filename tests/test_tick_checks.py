@@ -233,15 +233,12 @@ def test_each_formulation_decodes_as_its_three_maps(law, contact):
     robot = hh.Robot.load("panda")
     x0 = robot.tool_pose(robot.q_home).translation
     table = hh.Plane(point=x0, normal=(0, 0, 1))
-    gains = hh.Gains(kp=3950, kd=126, kf=1, dn=60, kr=3950, kw=126, kq=10, dq=4, ct=1)
-    if law == "K":
-        gains = hh.Gains(kp=2000, kd=80, kf=1, dn=60, kr=30, kw=2, kq=5, dq=0.5, ct=1)
     rng = np.random.default_rng(8)
     seen = 0
     for trial in range(12):
         limits = 0.3 * robot.effort_limit if trial % 2 else None
         ctrl = hh.HybridController(
-            robot, table, gains, law=law, task="pose", torque_limits=limits,
+            robot, table, law=law, task="pose", torque_limits=limits,  # the law's gains
             qp=hh.QPOptions(fast_path=False),
         )  # fmt: skip
         q = robot.q_home + rng.normal(scale=0.05, size=robot.nq)
