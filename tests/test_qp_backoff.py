@@ -265,3 +265,44 @@ def test_a_band_level_given_as_lists_is_solved_and_checked_every_tick():
         res = solver.solve(Problem(levels=levels, **bounds))
         assert res.ok and np.allclose(res.x, want.x, atol=1e-9)
         assert solver._band_of is None
+
+
+def counted(fn, name: str, calls: list[str]):
+    """``fn``, appending ``name`` to ``calls`` on each call."""
+
+    def wrapper(*args):
+        calls.append(name)
+        return fn(*args)
+
+    return wrapper
+
+
+def test_a_band_opened_through_daqp_is_guessed_warm_on_the_next_tick():
+    """After a tick whose band opened at DAQP's point, the next tick of the same problem is
+    answered from the last working sets (the banded level's optimum's, as DAQP found it, and
+    the final one's), without calling DAQP, at the independent LP and QP's optimum; on each
+    case where the first tick went through DAQP with its band open."""
+    rng = np.random.default_rng(11)
+    warm = 0
+    for _ in range(80):
+        case = random_case(rng)
+        ref = banded_reference(*case, BACKOFF)
+        if ref is None:
+            continue
+        solver = HierarchicalSolver(5, [2, 1, 5], n_ineq=8)
+        native = solver._native
+        assert native is not None  # (DAQP's hierarchical mode: the default)
+        calls: list[str] = []
+        native.solve_rest = counted(native.solve_rest, "rest", calls)
+        native.solve = counted(native.solve, "solve", calls)
+        first = solver.solve(problem(*case, BACKOFF))
+        if calls != ["solve", "rest"] or not first.ok:
+            continue  # (not a tick whose band opened at DAQP's point)
+        calls.clear()
+        second = solver.solve(problem(*case, BACKOFF))
+        assert second.ok and calls == [], calls
+        scale = 1.0 + np.abs(ref[0]).max()
+        assert np.abs(second.x - ref[0]).max() <= 1e-6 * scale
+        np.testing.assert_allclose(second.x, first.x, rtol=0, atol=1e-6 * scale)
+        warm += 1
+    assert warm >= 10, f"only {warm} cases opened their band through DAQP"

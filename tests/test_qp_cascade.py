@@ -195,6 +195,33 @@ def test_active_names_the_binding_rows_and_sides(backend):
     assert set(res.active) == {"sum_max", "x_max[0]", "x_min[1]"}
 
 
+def test_active_follows_new_names_on_the_same_sides():
+    """Limits that change every tick (a torque-rate limit) rename the same sides from tick to
+    tick: one solver, the same numbers, the names of each tick's problem (the same sides at a
+    limit), then the first names again."""
+    n = 4
+    A, b = np.eye(n), np.array([5.0, -5.0, 0.5, 0.0])
+    solver = HierarchicalSolver(n, [n], n_ineq=1)
+    for ineq, first in (
+        ("sum_max", "x_max[0]"),
+        ("sum_rate", "x_rate[0]"),
+        ("sum_max", "x_max[0]"),
+    ):
+        prob = Problem(
+            levels=[Level("task", A, b)],
+            C=np.array([[1.0, 0.0, 1.0, 0.0]]),
+            l=np.array([-np.inf]),
+            u=np.array([1.2]),
+            lb=np.full(n, -1.0),
+            ub=np.full(n, 1.0),
+            ineq_names=[ineq],
+            bound_names=[("x_min[0]", first), ("x_min[1]", "x_max[1]"), "x2", "x3"],
+        )
+        res = solver.solve(prob)
+        assert res.ok and np.allclose(res.x, [1.0, -1.0, 0.2, 0.0], atol=1e-9)
+        assert set(res.active) == {ineq, first, "x_min[1]"}
+
+
 def test_a_lower_level_that_cannot_be_solved_keeps_the_previous_level():
     """Cap the iterations so that only the lower level needs more than allowed."""
     n = 6

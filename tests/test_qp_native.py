@@ -29,9 +29,9 @@ def certifying(fn, count):
     """``fn`` (the solver's certification step), counting the points it certifies."""
 
     def wrapper(*args):
-        x, iterations = fn(*args)
-        count[0] += x is not None
-        return x, iterations
+        found = fn(*args)
+        count[0] += found[0] is not None
+        return found
 
     return wrapper
 

@@ -71,18 +71,17 @@ def equality_violation(x: FloatArray, E: FloatArray, e: FloatArray) -> float:
     return float((np.abs(E @ x - e) / scale).max())
 
 
-def row_names(at_lo: FloatArray, at_hi: FloatArray, names: Sequence[RowName]) -> tuple[str, ...]:
-    """The names of the sides in the masks: at the lower, at the upper limit (the solver's
-    compiled test, ``_certificate.level_values``).
+def row_names(sides: Sequence[tuple[int, bool, bool]], names: Sequence[RowName]) -> tuple[str, ...]:
+    """The names of the rows' sides at a limit, each given as (row of G0, at its lower limit,
+    at its upper one), as the solver's compiled test (``_certificate.level_values``) found them.
 
     A :data:`hqp_hybrid.qp.problem.RowName` pair ``(lower, upper)`` reports the side that binds;
     a plain name is reported once whichever side binds. An empty name is never reported (a side
     that is not a limit, e.g. the motion scale at 1).
     """
-    rows = (at_hi | at_lo).nonzero()[0].tolist()
     out: list[str] = []
-    for i in rows:
-        _append_names(out, names[i], bool(at_lo[i]), bool(at_hi[i]))
+    for i, lo, hi in sides:
+        _append_names(out, names[i], lo, hi)
     return tuple(out)
 
 

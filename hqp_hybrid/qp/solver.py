@@ -63,6 +63,9 @@ _NO_BAND = 1e-6
 #: At most this many patterns of sides at a limit are remembered (their names, working set).
 _AT_CACHE = 1024
 
+#: The rows at a limit, each as (row of G0, at its lower limit, at its upper one).
+_RowSides = tuple[tuple[int, bool, bool], ...]
+
 #: The priority modes: a strict cascade, or one weighted QP.
 PRIORITIES: tuple[str, ...] = ("strict", "weighted")
 
@@ -157,11 +160,13 @@ class HierarchicalSolver:
         self._spans_without = tuple(
             _flat(spans[:k] + spans[k + 1 :]) for k in range(len(self.level_rows))
         )
-        # the sides at a limit (the bytes of :meth:`_values`) -> their names, working set and
-        # whether a row lies beyond a limit, for the names in _at_names (the patterns repeat
-        # from tick to tick)
+        # the sides at a limit (the bytes of :meth:`_values`) -> the rows at a limit with their
+        # sides, their working set and whether a row lies beyond a limit (the patterns repeat
+        # from tick to tick); and -> their names, for the names in _at_names (limits that
+        # change every tick, such as a torque-rate limit, give new names every tick)
+        self._at_cache: dict[bytes, tuple[_RowSides, WorkingSet | None, bool]] = {}
         self._at_names: tuple[RowName, ...] | None = None
-        self._at_cache: dict[bytes, tuple[tuple[str, ...], WorkingSet | None, bool]] = {}
+        self._named: dict[bytes, tuple[str, ...]] = {}
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
@@ -208,9 +213,11 @@ class HierarchicalSolver:
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if native is not None:
-            x, iterations = self._native_certified(hard, band)
+            x, iterations, band_code = self._native_certified(hard, band)
             if x is not None:
-                return self._finish(x, "solved", checked, problem, hard, n_levels, iterations)
+                return self._finish(
+                    x, "solved", checked, problem, hard, n_levels, iterations, band_code=band_code
+                )
             if band is not None:  # (the cascade opens the band itself)
                 hard.lo0[band.row] = band_lower
         if p:  # the row norms only the cascade reads (filled in place: ``hard`` holds them)
@@ -333,9 +340,13 @@ class HierarchicalSolver:
             return None
         return second[0], x_star
 
-    def _native_certified(self, hard: HardRows, band: Band | None) -> tuple[FloatArray | None, int]:
+    def _native_certified(
+        self, hard: HardRows, band: Band | None
+    ) -> tuple[FloatArray | None, int, bytes | None]:
         """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
-        DAQP fails or its working set is not certified.
+        DAQP fails or its working set is not certified. Third, when a band opened: the sides
+        of the hard rows at DAQP's first point (within :data:`AT_LIMIT`), the working set of
+        the banded level's own optimum as DAQP found it (the next tick's guess of it).
 
         DAQP's point only guesses the working set (the hard rows at a limit there); the point
         returned is the one :mod:`hqp_hybrid.qp.active_set` solves exactly on that set and
@@ -348,21 +359,24 @@ class HierarchicalSolver:
         tol = self.settings.certify_tol
         x, iterations = native.solve()
         if x is None:
-            return None, iterations
+            return None, iterations, None
         # the band's edge from DAQP's point (within its tolerance of the exact one); a band
         # narrower than that tolerance is none
         k_band: int | None = None  # the level emptied (its band opened)
+        band_code: bytes | None = None
         if band is not None and band.open(x, hard, _NO_BAND):
+            # (the banded variable sits a band's width above its raised bound: not at it)
+            band_code = _certificate.sides(self._stack.G0 @ x, hard.lo0, hard.hi0, AT_LIMIT)
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
-                return None, iterations
+                return None, iterations, None
             k_band = band.k
         spans = self._spans if k_band is None else self._spans_without[k_band]
         if not spans:  # (no level: nothing to certify)
-            return None, iterations
+            return None, iterations, None
         found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
-        return (None if found is None else found[0]), iterations
+        return (None if found is None else found[0]), iterations, band_code
 
     def _finish(
         self,
@@ -374,9 +388,11 @@ class HierarchicalSolver:
         solved: int,
         iterations: int,
         x_band: FloatArray | None = None,
+        band_code: bytes | None = None,
     ) -> QPResult:
         """The result of a cascade (or certified) solution x; remembers its working set (and,
-        with ``x_band``, the optimum of a level whose band opened, that optimum's)."""
+        with ``x_band``, the optimum of a level whose band opened, that optimum's; or, with
+        ``band_code``, the sides of that optimum as DAQP found them)."""
         residuals, code = self._values(x)
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
@@ -388,6 +404,8 @@ class HierarchicalSolver:
             self._band_set = self._working_set
             if x_band is not None:
                 self._band_set = self._sides(self._values(x_band)[1], names)[1]
+            elif band_code is not None:
+                self._band_set = self._sides(band_code, names)[1]
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations, residuals)
 
@@ -407,24 +425,32 @@ class HierarchicalSolver:
         self, code: bytes, names: tuple[RowName, ...]
     ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
         """The sides ``code`` of ``_values`` as the names of the sides at a limit, their
-        working set (None: no row) and whether a row at a limit lies beyond it; made once per
-        pattern of sides and names."""
-        if names is not self._at_names:
-            self._at_names = names
-            self._at_cache = {}
+        working set (None: no row) and whether a row at a limit lies beyond it; the rows and
+        working set made once per pattern of sides, their names once per pattern and names."""
         found = self._at_cache.get(code)
         if found is None:
             flags = np.frombuffer(code, dtype=np.uint8)
             at_lo, at_hi = (flags & 1).astype(bool), (flags & 2).astype(bool)
             ws = working_set(at_lo, at_hi)
+            sides: _RowSides = ()
             if ws is not None:
                 ws.rows.setflags(write=False)
                 ws.upper.setflags(write=False)
-            found = (row_names(at_lo, at_hi, names), ws, bool((flags & 4).any()))
+                sides = tuple((i, bool(at_lo[i]), bool(at_hi[i])) for i in ws.rows.tolist())
+            found = (sides, ws, bool((flags & 4).any()))
             if len(self._at_cache) >= _AT_CACHE:
                 self._at_cache.clear()
             self._at_cache[code] = found
-        return found
+        if names is not self._at_names:
+            self._at_names = names
+            self._named = {}
+        active = self._named.get(code)
+        if active is None:
+            active = row_names(found[0], names)
+            if len(self._named) >= _AT_CACHE:
+                self._named.clear()
+            self._named[code] = active
+        return active, found[1], found[2]
 
     def _accept(
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
