@@ -197,9 +197,9 @@ class HierarchicalSolver:
                 found = self._certified(hard, ws, band)
                 self._hit_rate += _RATE_GAIN * (float(found is not None) - self._hit_rate)
                 if found is not None:
-                    x, x_band = found
+                    x, band_set = found
                     return self._finish(
-                        x, "solved", checked, problem, hard, n_levels, 0, x_band=x_band
+                        x, "solved", checked, problem, hard, n_levels, 0, band_set=band_set
                     )
         # active-set start with an empty working set; skipped right after a tick whose optimum
         # had active rows (limits that bind tend to keep binding: the step would be wasted)
@@ -213,10 +213,10 @@ class HierarchicalSolver:
         iterations = 0
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if native is not None:
-            x, iterations, band_code = self._native_certified(hard, band)
+            x, iterations, band_set = self._native_certified(hard, band)
             if x is not None:
                 return self._finish(
-                    x, "solved", checked, problem, hard, n_levels, iterations, band_code=band_code
+                    x, "solved", checked, problem, hard, n_levels, iterations, band_set=band_set
                 )
             if band is not None:  # (the cascade opens the band itself)
                 hard.lo0[band.row] = band_lower
@@ -285,7 +285,8 @@ class HierarchicalSolver:
         if x is not reduction.x:  # a later level's x failed the output check: walk back
             solved = next(n for n, xk in history if xk is x)
             status = "failed"
-        return self._finish(x, status, checked, problem, hard, solved, iterations, x_band=x_band)
+        band_set = None if x_band is None else self._row_sides(self._values(x_band)[1])[1]
+        return self._finish(x, status, checked, problem, hard, solved, iterations, band_set)
 
     def _equality_first(
         self, checked: Checked, strict: bool
@@ -316,9 +317,10 @@ class HierarchicalSolver:
 
     def _certified(
         self, hard: HardRows, ws: WorkingSet, band: Band | None
-    ) -> tuple[FloatArray, FloatArray | None] | None:
+    ) -> tuple[FloatArray, WorkingSet | None] | None:
         """The optimum from the last optimum's working set, certified (see
-        :mod:`hqp_hybrid.qp.active_set`), and the banded level's optimum if its band opened.
+        :mod:`hqp_hybrid.qp.active_set`), and, if its band opened, the working set of the
+        banded level's optimum.
 
         A level with a backoff that is short at the certified optimum x* opens its band: the
         hierarchy is then the same one without that level and with the band's lower end as
@@ -338,14 +340,14 @@ class HierarchicalSolver:
         if second is None:
             hard.lo0[band.row] = lower  # the cascade opens the band itself
             return None
-        return second[0], x_star
+        return second[0], first[1]
 
     def _native_certified(
         self, hard: HardRows, band: Band | None
-    ) -> tuple[FloatArray | None, int, bytes | None]:
+    ) -> tuple[FloatArray | None, int, WorkingSet | None]:
         """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
-        DAQP fails or its working set is not certified. Third, when a band opened: the sides
-        of the hard rows at DAQP's first point (within :data:`AT_LIMIT`), the working set of
+        DAQP fails or its working set is not certified. Third, when a band opened: the hard
+        rows at a limit at DAQP's first point (within :data:`AT_LIMIT`), the working set of
         the banded level's own optimum as DAQP found it (the next tick's guess of it).
 
         DAQP's point only guesses the working set (the hard rows at a limit there); the point
@@ -363,10 +365,11 @@ class HierarchicalSolver:
         # the band's edge from DAQP's point (within its tolerance of the exact one); a band
         # narrower than that tolerance is none
         k_band: int | None = None  # the level emptied (its band opened)
-        band_code: bytes | None = None
+        band_set: WorkingSet | None = None
         if band is not None and band.open(x, hard, _NO_BAND):
             # (the banded variable sits a band's width above its raised bound: not at it)
-            band_code = _certificate.sides(self._stack.G0 @ x, hard.lo0, hard.hi0, AT_LIMIT)
+            at = _certificate.sides(self._stack.G0 @ x, hard.lo0, hard.hi0, AT_LIMIT)
+            band_set = self._row_sides(at)[1]
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
@@ -376,7 +379,7 @@ class HierarchicalSolver:
         if not spans:  # (no level: nothing to certify)
             return None, iterations, None
         found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
-        return (None if found is None else found[0]), iterations, band_code
+        return (None if found is None else found[0]), iterations, band_set
 
     def _finish(
         self,
@@ -387,12 +390,10 @@ class HierarchicalSolver:
         hard: HardRows,
         solved: int,
         iterations: int,
-        x_band: FloatArray | None = None,
-        band_code: bytes | None = None,
+        band_set: WorkingSet | None = None,
     ) -> QPResult:
-        """The result of a cascade (or certified) solution x; remembers its working set (and,
-        with ``x_band``, the optimum of a level whose band opened, that optimum's; or, with
-        ``band_code``, the sides of that optimum as DAQP found them)."""
+        """The result of a cascade (or certified) solution x; remembers its working set (and
+        ``band_set``, that of the optimum of a level whose band opened, if it did)."""
         residuals, code = self._values(x)
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
@@ -401,11 +402,7 @@ class HierarchicalSolver:
             names = self._names(problem)
             active, ws, _ = self._sides(code, names)
             self._working_set = ws if active else None
-            self._band_set = self._working_set
-            if x_band is not None:
-                self._band_set = self._sides(self._values(x_band)[1], names)[1]
-            elif band_code is not None:
-                self._band_set = self._sides(band_code, names)[1]
+            self._band_set = self._working_set if band_set is None else band_set
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations, residuals)
 
@@ -421,12 +418,10 @@ class HierarchicalSolver:
             self.settings.active_tol,
         )  # fmt: skip
 
-    def _sides(
-        self, code: bytes, names: tuple[RowName, ...]
-    ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
-        """The sides ``code`` of ``_values`` as the names of the sides at a limit, their
-        working set (None: no row) and whether a row at a limit lies beyond it; the rows and
-        working set made once per pattern of sides, their names once per pattern and names."""
+    def _row_sides(self, code: bytes) -> tuple[_RowSides, WorkingSet | None, bool]:
+        """The sides ``code`` of ``_values`` as the rows at a limit with their sides, their
+        working set (None: no row) and whether a row at a limit lies beyond it; made once per
+        pattern of sides."""
         found = self._at_cache.get(code)
         if found is None:
             flags = np.frombuffer(code, dtype=np.uint8)
@@ -441,16 +436,24 @@ class HierarchicalSolver:
             if len(self._at_cache) >= _AT_CACHE:
                 self._at_cache.clear()
             self._at_cache[code] = found
+        return found
+
+    def _sides(
+        self, code: bytes, names: tuple[RowName, ...]
+    ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
+        """:meth:`_row_sides`, the rows named: the names of the sides at a limit (made once per
+        pattern of sides and names)."""
+        sides, ws, beyond = self._row_sides(code)
         if names is not self._at_names:
             self._at_names = names
             self._named = {}
         active = self._named.get(code)
         if active is None:
-            active = row_names(found[0], names)
+            active = row_names(sides, names)
             if len(self._named) >= _AT_CACHE:
                 self._named.clear()
             self._named[code] = active
-        return active, found[1], found[2]
+        return active, ws, beyond
 
     def _accept(
         self, history: list[tuple[int, FloatArray]], hard: HardRows, checked: Checked
