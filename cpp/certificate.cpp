@@ -251,6 +251,9 @@ class Hierarchy {
     for (size_t level = 0; level < A_.size(); ++level) {
       if (Z.cols() == 0) break;
       const Mat AZ = A_[level] * Z;
+      // a level that the rows above already decide: A Z is rounding, whose rank (relative
+      // to itself) would take a step of any size in a direction no level asked for
+      if (max_abs(AZ) <= kRankTol * max_abs(A_[level])) continue;
       const Vec rest = b_[level] - A_[level] * x;
       Split s = split(AZ, &rest);
       if (s.rank == 0) continue;

@@ -283,6 +283,30 @@ def test_compiled_nnls_matches_scipy():
     assert abs(_certificate.nnls_residual(view, c) - nnls(view, c)[1]) <= 1e-12
 
 
+def test_a_level_the_working_set_decides_is_left_as_it_is():
+    """A level whose rows the held rows already decide (3 aᵀx = 3t with aᵀx ≤ c held, a a
+    random unit vector: A Z is rounding, not zero): the certificate holds the level where the
+    working set leaves it and certifies the projection of the last level's target onto
+    aᵀx = c, written out here; on each of 100 random directions. (It used to take that
+    rounding's rank, step off by ~1e14 and give up: such ticks went to the cascade.)"""
+    from hqp_hybrid.qp import _certificate
+
+    rng = np.random.default_rng(0)
+    n, c, t = 6, 0.1, 0.5
+    for _ in range(100):
+        a = rng.normal(size=n)
+        a /= np.linalg.norm(a)
+        x_d = rng.normal(size=n)
+        x_d += a * (1.0 - a @ x_d)  # aᵀx_d = 1 > c: the last level wants the row past c
+        A, b = [3.0 * a[None, :], np.eye(n)], [np.array([3.0 * t]), x_d]
+        out = _certificate.certify(
+            np.zeros((0, n)), np.zeros(0), A, b, a[None, :], np.array([-np.inf]),
+            np.array([c]), np.array([0]), np.array([True]), 1e-9, 1,
+        )  # fmt: skip
+        assert out is not None
+        np.testing.assert_allclose(out[0], x_d - a * (a @ x_d - c), rtol=0, atol=1e-12)
+
+
 def test_compiled_certificate_refuses_non_finite_data():
     """The solver's guard keeps non-finite data away from the certificate; should some reach
     it anyway, it certifies nothing (None), it does not crash or return a NaN point; a NaN

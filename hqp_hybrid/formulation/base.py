@@ -275,9 +275,14 @@ class ModeArrays:
         names: Callable[[Bounds], tuple[Sequence[RowName], Sequence[RowName]]],
     ) -> Problem:
         """The :class:`~hqp_hybrid.qp.problem.Problem` of these arrays with the row names that
-        ``names(bounds)`` gives (inequalities, bounds); made again only when ``bounds`` is
-        another object than last time (static limits share one)."""
+        ``names(bounds)`` gives (inequalities, bounds), a function of the bounds' side names
+        alone; made again only when those names change (limits that move every tick, such as
+        a torque-rate limit, give new bounds every tick, mostly with the same names)."""
         if bounds is not self._bounds or self._problem is None:
+            last = self._bounds
+            self._bounds = bounds
+            if self._problem is not None and last is not None and _same_names(bounds, last):
+                return self._problem
             ineq_names, bound_names = names(bounds)
             self._problem = Problem(
                 levels=self.levels,
@@ -291,5 +296,14 @@ class ModeArrays:
                 ineq_names=ineq_names,
                 bound_names=bound_names,
             )
-            self._bounds = bounds
         return self._problem
+
+
+def _same_names(a: Bounds, b: Bounds) -> bool:
+    """Whether two bounds name their sides alike (the names of a tick's rows are theirs)."""
+    return (
+        a.tau_lo_names == b.tau_lo_names
+        and a.tau_hi_names == b.tau_hi_names
+        and a.qdd_lo_names == b.qdd_lo_names
+        and a.qdd_hi_names == b.qdd_hi_names
+    )
