@@ -149,7 +149,8 @@ class HierarchicalSolver:
         self._warm: list[FloatArray | None] = [None] * n_slots
         self._working_set: WorkingSet | None = None  # the last optimum's active rows
         # with a backoff band open: the active rows at the banded level's own optimum
-        self._band_set: WorkingSet | None = None
+        # or the sides of the hard rows at DAQP's point there (read on the guess's tick)
+        self._band_set: WorkingSet | bytes | None = None
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
         # the certificate's levels (those with rows) as (first row, rows) pairs in the stack,
@@ -327,7 +328,9 @@ class HierarchicalSolver:
         its variable's bound (the levels above keep their optima: x* lies in the band), which
         is certified again from the working set of the last banded optimum."""
         tol = self.settings.certify_tol
-        guess = ws if band is None else self._band_set or ws
+        guess = ws if band is None or self._band_set is None else self._band_set
+        if isinstance(guess, bytes):  # DAQP's point's sides: their working set
+            guess = self._row_sides(guess)[1] or ws
         first = certified_stack(self._stack, guess, tol, self._spans) if self._spans else None
         if first is None or band is None:
             return None if first is None else (first[0], None)
@@ -344,11 +347,11 @@ class HierarchicalSolver:
 
     def _native_certified(
         self, hard: HardRows, band: Band | None
-    ) -> tuple[FloatArray | None, int, WorkingSet | None]:
+    ) -> tuple[FloatArray | None, int, bytes | None]:
         """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
-        DAQP fails or its working set is not certified. Third, when a band opened: the hard
-        rows at a limit at DAQP's first point (within :data:`AT_LIMIT`), the working set of
-        the banded level's own optimum as DAQP found it (the next tick's guess of it).
+        DAQP fails or its working set is not certified. Third, when a band opened: the sides
+        of the hard rows at DAQP's first point (within :data:`AT_LIMIT`, as ``_values`` gives
+        them), at the banded level's own optimum: the next tick's guess of its working set.
 
         DAQP's point only guesses the working set (the hard rows at a limit there); the point
         returned is the one :mod:`hqp_hybrid.qp.active_set` solves exactly on that set and
@@ -365,11 +368,10 @@ class HierarchicalSolver:
         # the band's edge from DAQP's point (within its tolerance of the exact one); a band
         # narrower than that tolerance is none
         k_band: int | None = None  # the level emptied (its band opened)
-        band_set: WorkingSet | None = None
+        band_code: bytes | None = None
         if band is not None and band.open(x, hard, _NO_BAND):
             # (the banded variable sits a band's width above its raised bound: not at it)
-            at = _certificate.sides(self._stack.G0 @ x, hard.lo0, hard.hi0, AT_LIMIT)
-            band_set = self._row_sides(at)[1]
+            band_code = self._values(x, AT_LIMIT)[1]
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
@@ -379,7 +381,7 @@ class HierarchicalSolver:
         if not spans:  # (no level: nothing to certify)
             return None, iterations, None
         found = certified_at_stack(self._stack, x, AT_LIMIT, tol, spans)
-        return (None if found is None else found[0]), iterations, band_set
+        return (None if found is None else found[0]), iterations, band_code
 
     def _finish(
         self,
@@ -390,10 +392,11 @@ class HierarchicalSolver:
         hard: HardRows,
         solved: int,
         iterations: int,
-        band_set: WorkingSet | None = None,
+        band_set: WorkingSet | bytes | None = None,
     ) -> QPResult:
         """The result of a cascade (or certified) solution x; remembers its working set (and
-        ``band_set``, that of the optimum of a level whose band opened, if it did)."""
+        ``band_set``, that of the optimum of a level whose band opened, if it did, or the
+        sides there as ``_values`` gives them)."""
         residuals, code = self._values(x)
         if hard.G0.shape[0] == 0:
             active: tuple[str, ...] = ()
@@ -406,17 +409,17 @@ class HierarchicalSolver:
         self._last_active = bool(active)
         return self._result(x, status, checked, solved, active, iterations, residuals)
 
-    def _values(self, x: FloatArray) -> tuple[tuple[float, ...], bytes]:
+    def _values(self, x: FloatArray, tol: float | None = None) -> tuple[tuple[float, ...], bytes]:
         """At x, in one compiled pass over the stack (``_certificate.level_values``): each
         level's ‖A_k x − b_k‖ (0 for a level without rows), and the hard rows' sides: one byte
         per row of G0, bit 0 at its lower limit (v_i ≤ lo_i + tol (1 + |v_i|), v = G0 x), bit 1
         at its upper one (v_i ≥ hi_i − tol (1 + |v_i|)), bit 2 when a row at a limit lies
-        beyond it (tol: ``settings.active_tol``)."""
+        beyond it (tol: ``settings.active_tol`` unless given)."""
         stack = self._stack
+        tol = self.settings.active_tol if tol is None else tol
         return _certificate.level_values(
-            stack.products, stack.rhs, stack.limits, x, self.n_eq, self.level_rows,
-            self.settings.active_tol,
-        )  # fmt: skip
+            stack.products, stack.rhs, stack.limits, x, self.n_eq, self.level_rows, tol
+        )
 
     def _row_sides(self, code: bytes) -> tuple[_RowSides, WorkingSet | None, bool]:
         """The sides ``code`` of ``_values`` as the rows at a limit with their sides, their
