@@ -350,8 +350,9 @@ class HierarchicalSolver:
     ) -> tuple[FloatArray | None, int, bytes | None]:
         """The optimum found through DAQP's hierarchical mode, and DAQP's iterations; None when
         DAQP fails or its working set is not certified. Third, when a band opened: the sides
-        of the hard rows at DAQP's first point (within :data:`AT_LIMIT`, as ``_values`` gives
-        them), at the banded level's own optimum: the next tick's guess of its working set.
+        of the hard rows at DAQP's first point (within
+        :data:`~hqp_hybrid.qp.native.AT_LIMIT`, as ``_values`` gives them), at the banded
+        level's own optimum: the next tick's guess of its working set.
 
         DAQP's point only guesses the working set (the hard rows at a limit there); the point
         returned is the one :mod:`hqp_hybrid.qp.active_set` solves exactly on that set and
@@ -444,7 +445,7 @@ class HierarchicalSolver:
     def _sides(
         self, code: bytes, names: tuple[RowName, ...]
     ) -> tuple[tuple[str, ...], WorkingSet | None, bool]:
-        """:meth:`_row_sides`, the rows named: the names of the sides at a limit (made once per
+        """``_row_sides``, the rows named: the names of the sides at a limit (made once per
         pattern of sides and names)."""
         sides, ws, beyond = self._row_sides(code)
         if names is not self._at_names:
