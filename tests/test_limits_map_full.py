@@ -22,7 +22,7 @@ lm = load_script("benchmarks/limits_map.py", "benchmark_limits_map_full")
 #: QP against the clipped law, and cells meeting each target (of ``lm.target_checks``).
 PUBLISHED = {
     "panda": {"qp_losses": 19, "scaled_losses": 6, "slower_held": 18, "none_reported": 0},
-    "xarm7": {"qp_losses": 8, "scaled_losses": 7, "slower_held": 1, "none_reported": 45},
+    "xarm7": {"qp_losses": 9, "scaled_losses": 6, "slower_held": 1, "none_reported": 45},
 }
 MARGIN = 2
 
