@@ -4,8 +4,11 @@ Prints median and p99 µs per tick for the closed forms K and D, QP-K and QP-D (
 weighted, fast path on and off, with and without binding torque limits; the fast path also with
 joint limits on; the binding strict tick also with the level-by-level cascade instead of DAQP's
 hierarchical mode), each QP's ratio to the closed-form tick of its law measured in the same run,
-and PlaCo. Run: ``python benchmarks/tick.py`` (``make bench``). Numbers on a shared 2-core
-machine are noisy: compare ratios within one run.
+and PlaCo. The states are unrelated to each other (nothing carries over from one tick to the
+next), except in the rows "in sequence": one smooth motion, each tick advanced from the last, as
+a control loop sees it (the closed form and the binding default QP, each QP row divided by the
+closed form on the same ticks). Run: ``python benchmarks/tick.py`` (``make bench``). Numbers
+on a shared 2-core machine are noisy: compare ratios within one run.
 """
 
 from __future__ import annotations
@@ -82,6 +85,36 @@ def contact_tick(robot: hh.Robot, rng: np.random.Generator, binding: bool):
     return q, v, wrench, target
 
 
+def sequence_ticks(robot: hh.Robot, n: int, binding: bool, dt: float = 1e-3) -> list:
+    """``n`` ticks of one smooth motion, each the last one advanced by dt (``q += v dt``): the
+    ticks of :func:`contact_tick`, but in sequence, as a control loop sees them (a working set
+    can carry over from one to the next). The joints move at up to 0.05 rad/s, the tool
+    sliding on the table (its normal row projected out), with ``binding``'s correction; the
+    wrench reads 10.2 N with 0.05 N of noise (a reading that never changes is a stale sensor)."""
+    rng = np.random.default_rng(1)
+    q = robot.q_home.copy()
+    phase = np.linspace(0.0, np.pi, robot.nv)
+    rotation = pin.exp3(np.array([0.004, -0.006, 0.003]))
+    ticks = []
+    for k in range(n):
+        v = 0.05 * np.sin(2.0 * np.pi * 0.5 * k * dt + phase)
+        j_n = StateComputer(robot, 6).compute(q, v).J[2]
+        v -= j_n * (j_n @ v) / (j_n @ j_n)
+        pose = robot.tool_pose(q)
+        dx = np.array([0.06, 0.04, 0.0]) if binding else np.array([0.0005, -0.0003, 0.0])
+        target = hh.Target(
+            position=pose.translation + dx,
+            velocity=np.array([0.05, 0.0, 0.0]),
+            rotation=rotation @ pose.rotation,
+            force=10.0,
+        )
+        wrench = np.array([0.3, -0.2, 10.2, 0.0, 0.0, 0.0])
+        wrench[:3] += rng.normal(scale=0.05, size=3)
+        ticks.append((q.copy(), v.copy(), wrench, target))
+        q = q + v * dt
+    return ticks
+
+
 def time_pass(ctrl: hh.HybridController, ticks: list, samples: list, statuses: dict) -> None:
     """One timed pass of ``ctrl`` over ``ticks`` (ns per step appended to ``samples``)."""
     gc.disable()
@@ -128,6 +161,8 @@ def main() -> None:
     free_ticks = [contact_tick(robot, rng, False) for _ in range(args.ticks)]
     bind_ticks = [contact_tick(robot, rng, True) for _ in range(args.ticks)]
     tight = 0.3 * robot.effort_limit
+    seq_free = sequence_ticks(robot, args.ticks, False)
+    seq_bind = sequence_ticks(robot, args.ticks, True)
 
     cases: dict[str, tuple[hh.HybridController, list]] = {}
     for law in ("K", "D"):
@@ -165,6 +200,18 @@ def main() -> None:
             ),
             free_ticks,
         )
+        # the ticks in sequence, as a control loop sees them: the closed form and the default
+        # QP (fast path on), limits binding
+        cases[f"closed form {law}, in sequence"] = (
+            hh.HybridController(
+                robot, table, GAINS[law], law=law, task="pose", solver="closed-form"
+            ),
+            seq_free,
+        )
+        cases[f"QP-{law} strict, fast path on, limits bind, in sequence"] = (
+            qp_controller(robot, table, law, tight, hh.QPOptions(backend=args.backend)),
+            seq_bind,
+        )
         # the binding tick with the level-by-level cascade instead of DAQP's hierarchical mode
         cases[f"QP-{law} strict, cascade, fast path off, limits bind"] = (
             qp_controller(
@@ -183,8 +230,9 @@ def main() -> None:
     timed = time_cases(cases, args.repeat)
     rows = []
     for label, (med, p99, status) in timed.items():
-        law = "K" if label.endswith(" K") or label.startswith("QP-K") else "D"
-        base = timed[f"closed form {law}"][0]
+        law = "K" if " K" in label or label.startswith("QP-K") else "D"
+        sequence = ", in sequence" if label.endswith(", in sequence") else ""
+        base = timed[f"closed form {law}{sequence}"][0]
         backend = "-" if label.startswith("closed form") else args.backend
         rows.append((label, backend, med, p99, med / base, p99 / base, status))
     base_d = timed["closed form D"][0]
