@@ -288,7 +288,8 @@ def test_a_level_the_working_set_decides_is_left_as_it_is():
     random unit vector: A Z is rounding, not zero): the certificate holds the level where the
     working set leaves it and certifies the projection of the last level's target onto
     aᵀx = c, written out here; on each of 100 random directions. (It used to take that
-    rounding's rank, step off by ~1e14 and give up: such ticks went to the cascade.)"""
+    rounding's rank and step along it, off the held row (to aᵀx = 0.31 on the first
+    direction), and give up: such ticks went to the cascade.)"""
     from hqp_hybrid.qp import _certificate
 
     rng = np.random.default_rng(0)
