@@ -296,7 +296,7 @@ def test_a_band_opened_through_daqp_is_guessed_warm_on_the_next_tick():
         native.solve_rest = counted(native.solve_rest, "rest", calls)
         native.solve = counted(native.solve, "solve", calls)
         first = solver.solve(problem(*case, BACKOFF))
-        if calls != ["solve", "rest"] or not first.ok:
+        if not (first.ok and calls[:1] == ["solve"] and isinstance(solver._band_set, bytes)):
             continue  # (not a tick whose band opened at DAQP's point)
         calls.clear()
         second = solver.solve(problem(*case, BACKOFF))
@@ -306,3 +306,59 @@ def test_a_band_opened_through_daqp_is_guessed_warm_on_the_next_tick():
         np.testing.assert_allclose(second.x, first.x, rtol=0, atol=1e-6 * scale)
         warm += 1
     assert warm >= 10, f"only {warm} cases opened their band through DAQP"
+
+
+def edge_case(rng: np.random.Generator):
+    """A motion x0 = s capped by a hard row x0 ≤ c (so s* = c) and a last level that pulls every
+    variable toward 0 but x1: the rest's optimum holds s at its band's edge s* − w alone."""
+    c = rng.uniform(0.2, 0.8)
+    A1, b1 = rng.uniform(0.5, 2.0) * np.array([[1.0, 0.0, -1.0]]), np.zeros(1)
+    A3, b3 = np.diag(rng.uniform(0.5, 2.0, 3)), np.array([0.0, rng.normal(), 0.0])
+    C, l, u = np.array([[1.0, 0.0, 0.0]]), np.array([-10.0]), np.array([c])  # noqa: E741
+    lb, ub = np.array([-10.0, -10.0, 0.0]), np.array([10.0, 10.0, 1.0])
+    return A1, b1, A3, b3, C, l, u, lb, ub
+
+
+def band_problem(A1, b1, A3, b3, C, l, u, lb, ub, backoff):  # noqa: E741
+    """:func:`problem` of any size."""
+    n = A1.shape[1]
+    scale = np.zeros((1, n))
+    scale[0, -1] = 1.0
+    levels = [
+        Level("motion", A1, b1),
+        Level("scale", scale, np.array([1.0]), backoff=backoff),
+        Level("posture", A3, b3),
+    ]
+    return Problem(levels=levels, C=C, l=l, u=u, lb=lb, ub=ub)
+
+
+def test_a_band_opened_through_daqp_tries_its_edge_before_daqp_again():
+    """When the band opens at DAQP's point, the rest is first certified with the banded
+    variable held at its raised bound alone: where that is the rest's optimum (every case of
+    :func:`edge_case`), DAQP is not called a second time; where it is not (random cases with
+    other rows at a limit), DAQP's second call answers. Both at the independent LP and QP's
+    optimum."""
+    rng = np.random.default_rng(11)
+    outcomes: dict[str, list[list[str]]] = {"edge": [], "random": []}
+    for i in range(120):
+        kind = "edge" if i % 2 else "random"
+        case = edge_case(rng) if kind == "edge" else random_case(rng)
+        ref = banded_reference(*case, BACKOFF)
+        if ref is None:
+            continue
+        n, p = case[0].shape[1], case[4].shape[0]
+        solver = HierarchicalSolver(n, [1 if kind == "edge" else 2, 1, n], n_ineq=p)
+        native = solver._native
+        assert native is not None
+        calls: list[str] = []
+        native.solve_rest = counted(native.solve_rest, "rest", calls)
+        native.solve = counted(native.solve, "solve", calls)
+        res = solver.solve(band_problem(*case, BACKOFF))
+        if not (res.ok and calls[:1] == ["solve"] and isinstance(solver._band_set, bytes)):
+            continue  # (not a tick whose band opened at DAQP's point)
+        scale = 1.0 + np.abs(ref[0]).max()
+        assert np.abs(res.x - ref[0]).max() <= 1e-6 * scale, (kind, calls)
+        outcomes[kind].append(calls)
+    edge, other = outcomes["edge"], outcomes["random"]
+    assert len(edge) >= 30 and all(c == ["solve"] for c in edge), edge
+    assert any(c == ["solve", "rest"] for c in other), "no band needed DAQP's second call"

@@ -151,6 +151,11 @@ class HierarchicalSolver:
         # with a backoff band open: the active rows at the banded level's own optimum
         # or the sides of the hard rows at DAQP's point there (read on the guess's tick)
         self._band_set: WorkingSet | bytes | None = None
+        # each row of G0 alone, held at its lower limit (a band's variable at its raised bound)
+        self._band_edge = [
+            WorkingSet(np.array([i], dtype=np.int64), np.zeros(1, dtype=bool))
+            for i in range(self.n_ineq + self.n_var)
+        ]
         self._hit_rate = 1.0  # running share of working-set guesses that were the optimum's
         self._since_probe = 0
         # the certificate's levels (those with rows) as (first row, rows) pairs in the stack,
@@ -373,6 +378,13 @@ class HierarchicalSolver:
         if band is not None and band.open(x, hard, _NO_BAND):
             # (the banded variable sits a band's width above its raised bound: not at it)
             band_code = self._values(x, AT_LIMIT)[1]
+            spans = self._spans_without[band.k]
+            # the rest's likeliest working set, before DAQP is asked: the banded variable held
+            # at its raised bound, alone (the levels below trade it down to the band's edge)
+            if spans:
+                at_edge = certified_stack(self._stack, self._band_edge[band.row], tol, spans)
+                if at_edge is not None:
+                    return at_edge[0], iterations, band_code
             x, more = native.solve_rest(band)
             iterations += more
             if x is None:
