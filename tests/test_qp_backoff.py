@@ -319,19 +319,6 @@ def edge_case(rng: np.random.Generator):
     return A1, b1, A3, b3, C, l, u, lb, ub
 
 
-def band_problem(A1, b1, A3, b3, C, l, u, lb, ub, backoff):  # noqa: E741
-    """:func:`problem` of any size."""
-    n = A1.shape[1]
-    scale = np.zeros((1, n))
-    scale[0, -1] = 1.0
-    levels = [
-        Level("motion", A1, b1),
-        Level("scale", scale, np.array([1.0]), backoff=backoff),
-        Level("posture", A3, b3),
-    ]
-    return Problem(levels=levels, C=C, l=l, u=u, lb=lb, ub=ub)
-
-
 def test_a_band_opened_through_daqp_tries_its_edge_before_daqp_again():
     """When the band opens at DAQP's point, the rest is first certified with the banded
     variable held at its raised bound alone: where that is the rest's optimum (every case of
@@ -353,7 +340,7 @@ def test_a_band_opened_through_daqp_tries_its_edge_before_daqp_again():
         calls: list[str] = []
         native.solve_rest = counted(native.solve_rest, "rest", calls)
         native.solve = counted(native.solve, "solve", calls)
-        res = solver.solve(band_problem(*case, BACKOFF))
+        res = solver.solve(problem(*case, BACKOFF))
         if not (res.ok and calls[:1] == ["solve"] and isinstance(solver._band_set, bytes)):
             continue  # (not a tick whose band opened at DAQP's point)
         scale = 1.0 + np.abs(ref[0]).max()
