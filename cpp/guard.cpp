@@ -171,6 +171,32 @@ nb::object fill_stack(handle problem, handle products_, handle rhs_, handle limi
   return out;
 }
 
+// The same checks on a stack's own numbers, where they are (a problem the stack owns: its
+// arrays are the stack's views): the rows [E; A_1; …; A_L; C] (``products``' first rows, as many
+// as ``rhs`` has entries plus ``n_ineq``) and ``rhs`` finite, and the limits as fill_stack
+// checks them. The identity block of G0 is the stack's own constant.
+bool check_stack(handle products_, handle rhs_, handle limits_, std::int64_t n_ineq) {
+  PyArrayObject* P = nv::float_array(products_, 2, "products");
+  const Index N = static_cast<Index>(PyArray_DIMS(P)[1]);
+  const Index n_rows = static_cast<Index>(PyArray_SIZE(nv::float_array(rhs_, 1, "rhs")));
+  const Index p = static_cast<Index>(n_ineq);
+  const Index rows = static_cast<Index>(PyArray_DIMS(P)[0]);
+  if (p < 0 || n_rows + p + N != rows)
+    throw nb::value_error("check_stack: products must have the stack's rows");
+  const double* prod = nv::out_data(products_, rows * N, "products");
+  const double* rhs = nv::out_data(rhs_, n_rows, "rhs");
+  const double* lim = nv::out_data(limits_, 2 * (p + N), "limits");
+  bool finite = true;
+  for (Index i = 0; i < (n_rows + p) * N; ++i) finite &= std::isfinite(prod[i]);
+  for (Index i = 0; i < n_rows; ++i) finite &= std::isfinite(rhs[i]);
+  if (!finite) return false;
+  const double inf = std::numeric_limits<double>::infinity();
+  const double *lo = lim, *hi = lim + p + N;
+  for (Index i = 0; i < p + N; ++i)
+    if (!(lo[i] <= hi[i]) || lo[i] == inf || hi[i] == -inf) return false;
+  return true;
+}
+
 }  // namespace
 
 NB_MODULE(_guard, m) {
@@ -180,4 +206,7 @@ NB_MODULE(_guard, m) {
         nb::arg("limits"), nb::arg("n_eq"), nb::arg("n_ineq"), nb::arg("level_rows"),
         "The problem copied into a solver's stack: the levels' weights, or None (the full "
         "path decides).");
+  m.def("check_stack", &check_stack, nb::arg("products"), nb::arg("rhs"), nb::arg("limits"),
+        nb::arg("n_ineq"),
+        "Whether the numbers of a stack's own problem pass fill_stack's checks where they are.");
 }

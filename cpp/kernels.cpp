@@ -508,18 +508,19 @@ nb::object qp_d_bias(handle h_, handle J_, handle comp_) {
 }
 
 // QP-D's rows of one tick (hqp_hybrid.formulation.qp_d), written into the formulation's arrays:
-//   out = Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] (m × (N + 1), N unknowns; the zero column is f's, in
-//         contact), then its scale column's first ``rows`` entries divided by −c, c their norm
-//         (1 below 1e-9): the motion level [A | b] is out's first ``rows`` rows;
+//   [A_motion | b_motion] = the first ``rows`` rows of Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] (m × (N +
+//         1), N unknowns; the zero column is f's, in contact), its scale column divided by −c,
+//         c the norm of those ``rows`` entries (1 below 1e-9);
 //   posture (strict priorities; skipped when A_post is None): [U, 0] and U q̈₀, M = Uᵀ U;
 //   C = [M, −Jᵀν] (in contact; M in free mode), E = [νᵀJ, 0] and e = −νᵀ J̇q̇ (in contact), νᵀJ
-//         being out's last row (Q's last column is ν);
+//         being the product's last row (Q's last column is ν);
 //   l = τ_lo − τ_b, u = τ_hi − τ_b with τ_b = h − Jᵀ comp.
 // Returns (c, τ_b).
 nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, handle damping_,
                     handle Q_, handle qdd0_, handle h_, handle comp_, handle nu_, handle tau_lo_,
-                    handle tau_hi_, std::int64_t rows, handle out_, handle A_post_,
-                    handle b_post_, handle C_, handle E_, handle e_, handle l_, handle u_) {
+                    handle tau_hi_, std::int64_t rows, handle A_motion_, handle b_motion_,
+                    handle A_post_, handle b_post_, handle C_, handle E_, handle e_, handle l_,
+                    handle u_) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
   const auto nu = nv::optional_vector(nu_, m, "nu");
@@ -528,11 +529,16 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
   const auto Q = nv::matrix(Q_, m, m, "Q");
   const auto dJv = nv::vector(dJv_, m, "dJv");
   const auto damping = nv::vector(damping_, m, "damping");
-  auto out = nv::out_matrix(out_, m, n_var + 1, "out");
+  auto A_motion = nv::out_matrix(A_motion_, rows, n_var, "A_motion");
+  auto b_motion = nv::out_vector(b_motion_, rows, "b_motion");
+  nv::RowMajor out(m, n_var + 1);
   out.leftCols(n).noalias() = Q.transpose() * J;
+  if (nu) out.col(n).setZero();
   out.col(n_var - 1).noalias() = Q.transpose() * (nv::vector(a_p_, m, "a_p") - damping);
   out.col(n_var).noalias() = Q.transpose() * (damping - dJv);
   const double c = scale_column(out.col(n_var - 1).head(rows));
+  A_motion = out.topLeftCorner(rows, n_var);
+  b_motion = out.col(n_var).head(rows);
   if (!A_post_.is_none()) {
     auto A_post = nv::out_matrix(A_post_, n, n_var, "A_post");
     const auto U = nv::matrix(U_, n, n, "U");
@@ -557,23 +563,25 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
 // QP-K's rows of one tick (hqp_hybrid.formulation.qp_k), written into the formulation's
 // arrays, or None when J Jᵀ is not positive definite (the tool Jacobian lost rank):
 //   [W h, W] = (J Jᵀ)⁻¹ [J h, J] (Cholesky), W the wrench map of τ;
-//   out = Qᵀ [W h, W, w_p − w_d, W h + w_d − comp] (m × (n + 3)), then its scale column's first
-//         ``rows`` entries divided by −c, c their norm (1 below 1e-9): the motion level [A | b]
-//         is out's first ``rows`` rows, columns 1 to n + 2;
+//   [A_motion | b_motion] = the first ``rows`` rows of Qᵀ [W h, W, w_p − w_d, W h + w_d − comp]
+//         (m × (n + 3)) without its first column, its scale column divided by −c, c the norm of
+//         those ``rows`` entries (1 below 1e-9);
 //   posture (n > m; skipped when A_post is None): N_K = I − Jᵀ W and N_K (h + τ_post);
-//   the contact row (``contact_row`` given: its first n entries) νᵀ W, out's last row (Q's last
-//         column is ν).
+//   the contact row (``contact_row`` given: its first n entries; also ``contact_C``'s, when
+//         given) νᵀ W, the product's last row (Q's last column is ν).
 // Returns (c, νᵀ W h) (the second 0 without a contact row).
 nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle comp_,
-                     handle Q_, handle posture_, std::int64_t rows, handle out_, handle A_post_,
-                     handle b_post_, handle contact_row_) {
+                     handle Q_, handle posture_, std::int64_t rows, handle A_motion_,
+                     handle b_motion_, handle A_post_, handle b_post_, handle contact_row_,
+                     handle contact_C_) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
   if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
   const auto h = nv::vector(h_, n, "h");
   const auto damping = nv::vector(damping_, m, "damping");
   const auto Q = nv::matrix(Q_, m, m, "Q");
-  auto out = nv::out_matrix(out_, m, n + 3, "out");
+  auto A_motion = nv::out_matrix(A_motion_, rows, n + 1, "A_motion");
+  auto b_motion = nv::out_vector(b_motion_, rows, "b_motion");
   Eigen::LLT<Mat> llt(J * J.transpose());
   if (llt.info() != Eigen::Success) return nb::none();
   Mat task(m, n + 3);
@@ -583,8 +591,11 @@ nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle 
   task.col(n + 1) = nv::vector(w_p_, m, "w_p") - damping;
   task.col(n + 2) = task.col(0) + damping - nv::vector(comp_, m, "compensation");
   if (!task.allFinite()) return nb::none();
+  nv::RowMajor out(m, n + 3);
   out.noalias() = Q.transpose() * task;
   const double c = scale_column(out.col(n + 1).head(rows));
+  A_motion = out.block(0, 1, rows, n + 1);
+  b_motion = out.col(n + 2).head(rows);
   if (!A_post_.is_none()) {
     auto A_post = nv::out_matrix(A_post_, n, n + 1, "A_post");
     A_post.leftCols(n) = -J.transpose() * task.middleCols(1, n);
@@ -596,6 +607,8 @@ nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle 
   if (!contact_row_.is_none()) {
     auto row = nv::out_matrix(contact_row_, 1, n + 1, "contact_row");
     row.row(0).head(n) = out.row(m - 1).segment(1, n);
+    if (!contact_C_.is_none())
+      nv::out_matrix(contact_C_, 1, n + 1, "contact_C").row(0).head(n) = row.row(0).head(n);
     nu_Wh = out(m - 1, 0);
   }
   return nb::make_tuple(c, nu_Wh);
@@ -644,13 +657,15 @@ NB_MODULE(_kernels, mod) {
   mod.def("qp_d_rows", &qp_d_rows, nb::arg("J"), nb::arg("M"), nb::arg("U"), nb::arg("dJv"),
           nb::arg("a_p"), nb::arg("damping"), nb::arg("Q"), nb::arg("qdd0"), nb::arg("h"),
           nb::arg("compensation"), nb::arg("nu").none(), nb::arg("tau_lo"), nb::arg("tau_hi"),
-          nb::arg("rows"), nb::arg("out"), nb::arg("A_post").none(), nb::arg("b_post").none(),
-          nb::arg("C"), nb::arg("E"), nb::arg("e"), nb::arg("l"), nb::arg("u"),
+          nb::arg("rows"), nb::arg("A_motion"), nb::arg("b_motion"), nb::arg("A_post").none(),
+          nb::arg("b_post").none(), nb::arg("C"), nb::arg("E"), nb::arg("e"), nb::arg("l"),
+          nb::arg("u"),
           "QP-D's rows of one tick written in place; returns (c, tau_b).");
   mod.def("qp_k_rows", &qp_k_rows, nb::arg("J"), nb::arg("h"), nb::arg("w_p"),
           nb::arg("damping"), nb::arg("compensation"), nb::arg("Q"), nb::arg("posture"),
-          nb::arg("rows"), nb::arg("out"), nb::arg("A_post").none(), nb::arg("b_post").none(),
-          nb::arg("contact_row").none(),
+          nb::arg("rows"), nb::arg("A_motion"), nb::arg("b_motion"), nb::arg("A_post").none(),
+          nb::arg("b_post").none(), nb::arg("contact_row").none(),
+          nb::arg("contact_C").none() = nb::none(),
           "QP-K's rows of one tick written in place; (c, nu^T W h), or None (J J^T singular).");
   mod.def("qp_d_bias", &qp_d_bias, nb::arg("h"), nb::arg("J"), nb::arg("compensation"),
           "QP-D's torque offset tau_b = h - J^T compensation (N·m).");

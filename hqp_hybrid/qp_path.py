@@ -51,6 +51,7 @@ class QPPath:
                 priorities=priorities,
                 backend=options.backend,
                 settings=options.settings,
+                stack=formulation.stack(in_contact),  # (the problems solved where they are)
             )
         # strict priorities: contact mode with the motion level above the force level, for a
         # tool that must rest on the surface (see command)

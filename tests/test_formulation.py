@@ -279,12 +279,15 @@ def test_qp_d_rows_kernel_names_bad_arrays(panda):
         J=state.J, M=state.M, U=state.M_chol, dJv=state.dJv, a_p=ref.a_p, damping=ref.damping,
         Q=formulation.task_basis(ref), qdd0=ref.posture, h=state.h,
         compensation=ref.compensation, nu=ref.nu, tau_lo=bounds.tau_lo, tau_hi=bounds.tau_hi,
-        rows=5, out=formulation._motion_out[True], A_post=arrays.A["posture"],
+        rows=5, A_motion=arrays.A["motion"], b_motion=arrays.b["motion"],
+        A_post=arrays.A["posture"],
         b_post=arrays.b["posture"], C=arrays.C, E=arrays.E, e=arrays.e, l=arrays.l, u=arrays.u,
     )  # fmt: skip
     _kernels.qp_d_rows(**args)
-    with pytest.raises(ValueError, match="out"):
-        _kernels.qp_d_rows(**{**args, "out": np.zeros((6, 9))})
+    with pytest.raises(ValueError, match="A_motion"):
+        _kernels.qp_d_rows(**{**args, "A_motion": np.zeros((6, 9))})
+    with pytest.raises(ValueError, match="b_motion"):
+        _kernels.qp_d_rows(**{**args, "b_motion": np.zeros(6)})
     with pytest.raises(TypeError, match="C"):
         _kernels.qp_d_rows(**{**args, "C": arrays.C.T})  # not C-contiguous
     with pytest.raises(ValueError, match="tau_lo"):

@@ -8,7 +8,9 @@ levels fell short). Nothing is called again with the state after the build.
 The problem's arrays are the formulation's own (:class:`ModeArrays`, one set per contact mode,
 allocated in its constructor): each build fills them in place, so a :class:`TickProblem` holds
 its tick's numbers until the next build in the same mode (the controller builds one per mode
-and tick, and reads it within that tick).
+and tick, and reads it within that tick). They are laid out as a solver's
+:class:`~hqp_hybrid.qp.guards.Stack`, and the controller's solver of each mode is built on that
+stack (:meth:`Formulation.stack`): the build writes the numbers where the solver reads them.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from hqp_hybrid.bounds import Bounds
 from hqp_hybrid.laws import Reference
 from hqp_hybrid.options import Priorities, Weighted
 from hqp_hybrid.qp import Level, Problem
+from hqp_hybrid.qp.guards import Stack
 from hqp_hybrid.qp.problem import RowName
 from hqp_hybrid.qp.unconstrained import satisfies
 from hqp_hybrid.state import RobotState
@@ -150,6 +153,9 @@ class Formulation(ABC):
     #: The scale level's :attr:`~hqp_hybrid.qp.problem.Level.backoff` (strict priorities).
     scale_backoff: float = 0.0
 
+    #: Each mode's arrays (False: free mode; True: contact), made by the subclass.
+    _modes: dict[bool, ModeArrays]
+
     def __init__(self, n: int, m: int, priorities: Priorities, qdd_limits: bool) -> None:
         self.n = n
         self.m = m
@@ -182,6 +188,11 @@ class Formulation(ABC):
             self._basis = np.column_stack((ref.T, ref.nu))
             self._basis_key = key
         return self._basis
+
+    def stack(self, contact: bool) -> Stack:
+        """The buffers behind the problems of one mode (:attr:`ModeArrays.stack`): a
+        :class:`~hqp_hybrid.qp.HierarchicalSolver` built on it solves them where they are."""
+        return self._modes[contact].stack
 
     @abstractmethod
     def dims(self, contact: bool) -> Dims:
@@ -219,17 +230,21 @@ class Formulation(ABC):
 class ModeArrays:
     """The arrays of one contact mode's problem, allocated once and filled in place each tick.
 
+    They are the views of one :class:`~hqp_hybrid.qp.guards.Stack` (:attr:`stack`), the
+    layout a :class:`~hqp_hybrid.qp.HierarchicalSolver` solves from: a solver built on that
+    stack takes the problems of :meth:`problem` as they are, their numbers checked where they
+    are, nothing copied (solving another problem with that solver copies it into the same
+    arrays).
+
     Zeros (the bounds ∓inf) until a build writes them; entries no build writes keep the values
     the formulation's constructor gave them (e.g. the zero columns of f and s in a level on q̈).
 
     Args:
         formulation: Its level order, weights and backoffs.
         dims: The mode's sizes (:meth:`Formulation.dims`).
-        C: The hard rows' matrix to use (for levels that are views of its rows); None: zeros.
-        views: Level matrices to use instead of new ones (by level name).
-        target_views: Level targets to use instead of new ones (by level name).
 
     Attributes:
+        stack: The buffers behind every array below.
         A, b: Each level's matrix and target, by name.
         E, e: Hard equalities.
         C, l, u: Hard inequalities.
@@ -239,27 +254,21 @@ class ModeArrays:
         names: Their names.
     """
 
-    def __init__(
-        self,
-        formulation: Formulation,
-        dims: Dims,
-        C: np.ndarray | None = None,
-        views: dict[str, np.ndarray] | None = None,
-        target_views: dict[str, np.ndarray] | None = None,
-    ) -> None:
-        n_var = dims.n_var
-        self.A = {name: np.zeros((r, n_var)) for name, r in dims.level_rows.items()}
-        self.A.update(views or {})
-        self.b = {name: np.zeros(r) for name, r in dims.level_rows.items()}
-        self.b.update(target_views or {})
-        self.E = np.zeros((dims.n_eq, n_var))
-        self.e = np.zeros(dims.n_eq)
-        self.C = np.zeros((dims.n_ineq, n_var)) if C is None else C
-        self.l = np.zeros(dims.n_ineq)
-        self.u = np.zeros(dims.n_ineq)
-        self.lb = np.full(n_var, -np.inf)
-        self.ub = np.full(n_var, np.inf)
-        self.levels = formulation.ordered({name: (self.A[name], self.b[name]) for name in self.A})
+    def __init__(self, formulation: Formulation, dims: Dims) -> None:
+        stack = self.stack = Stack(
+            dims.n_var, tuple(dims.level_rows.values()), dims.n_eq, dims.n_ineq
+        )
+        self.A = dict(zip(dims.level_rows, stack.A, strict=True))
+        self.b = dict(zip(dims.level_rows, stack.b, strict=True))
+        self.E, self.e, self.C = stack.E, stack.e, stack.C
+        self.l, self.u, self.lb, self.ub = stack.l, stack.u, stack.lb, stack.ub
+        self.l[:] = 0.0
+        self.u[:] = 0.0
+        self.lb[:] = -np.inf
+        self.ub[:] = np.inf
+        self.levels = tuple(
+            formulation.ordered({name: (self.A[name], self.b[name]) for name in self.A})
+        )
         self.names = tuple(level.name for level in self.levels)
         self._bounds: Bounds | None = None
         self._problem: Problem | None = None
@@ -296,6 +305,7 @@ class ModeArrays:
                 ineq_names=ineq_names,
                 bound_names=bound_names,
             )
+            self.stack.own(self._problem)
         return self._problem
 
 

@@ -97,23 +97,15 @@ class QPD(Formulation):
         super().__init__(n, m, priorities, qdd_limits)
         self._no_names = [("", "")] * n
         self._modes: dict[bool, ModeArrays] = {}
-        # the motion level in one product: Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] = [A_motion, b_motion]
-        # (the zero column is f's, in contact), the scale's column then divided by −c; its
-        # first rows are the level's (with Q = [T, ν], Formulation.task_basis: the last row is
-        # νᵀ J, in contact, the contact row)
-        self._motion_out: dict[bool, np.ndarray] = {}
+        # the motion level in one product: the first rows of Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] are
+        # [A_motion, b_motion] (the zero column is f's, in contact), the scale's column then
+        # divided by −c (with Q = [T, ν], Formulation.task_basis: the last row is νᵀ J, in
+        # contact, the contact row)
         self._motion_rows: dict[bool, int] = {}
         for contact in (False, True):
             dims = self.dims(contact)
-            n_var, rows = dims.n_var, dims.level_rows["motion"]
-            self._motion_rows[contact] = rows
-            out = self._motion_out[contact] = np.zeros((m, n_var + 1))
-            arrays = ModeArrays(
-                self,
-                dims,
-                views={"motion": out[:rows, :n_var]},
-                target_views={"motion": out[:rows, n_var]},
-            )
+            self._motion_rows[contact] = dims.level_rows["motion"]
+            arrays = ModeArrays(self, dims)
             arrays.A["scale"][0, -1] = 1.0  # s = 1 (as σ = c s: σ = c)
             arrays.lb[-1] = 0.0
             if contact:
@@ -163,7 +155,8 @@ class QPD(Formulation):
             bounds.tau_lo,
             bounds.tau_hi,
             self._motion_rows[contact],
-            self._motion_out[contact],
+            A["motion"],
+            b["motion"],
             A["posture"] if strict else None,
             b["posture"] if strict else None,
             arrays.C,

@@ -97,21 +97,14 @@ class QPK(Formulation):
         # W h + w_d − c_t S_p F_c] with Q = [T, ν] (Formulation.task_basis) is [·, A_motion,
         # b_motion] on its first rows and [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the
         # scale's column then divided by −c (``cpp/kernels.cpp``, qp_k_rows)
-        self._motion_out: dict[bool, np.ndarray] = {}
         self._motion_rows: dict[bool, int] = {}
+        # the hard rows: the contact row (also the force level's matrix), then q̈'s
+        self._contact_C: dict[bool, np.ndarray | None] = {}
         for contact in (False, True):
             dims = self.dims(contact)
-            # the hard rows: the contact row (also the force level's matrix), then q̈'s
-            C = np.zeros((dims.n_ineq, n + 1))
-            rows = self._motion_rows[contact] = dims.level_rows["motion"]
-            out = self._motion_out[contact] = np.zeros((m, n + 3))
-            arrays = ModeArrays(
-                self,
-                dims,
-                C=C,
-                views={"motion": out[:rows, 1 : n + 2], **({"force": C[:1]} if contact else {})},
-                target_views={"motion": out[:rows, n + 2]},
-            )
+            self._motion_rows[contact] = dims.level_rows["motion"]
+            arrays = ModeArrays(self, dims)
+            self._contact_C[contact] = arrays.C[:1] if contact else None
             arrays.A["scale"][0, n] = 1.0
             arrays.A["scale"].flags.writeable = False
             arrays.lb[n] = 0.0
@@ -142,17 +135,19 @@ class QPK(Formulation):
             self.task_basis(ref),
             ref.posture,
             self._motion_rows[contact],
-            self._motion_out[contact],
+            A["motion"],
+            b["motion"],
             A["posture"] if posture else None,
             b["posture"] if posture else None,
             A["force"] if contact else None,
+            self._contact_C[contact],
         )
         if found is None:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
         unit, nu_Wh = found
         a_n = None
         if contact:
-            a_n = A["force"]  # = C[:1], the contact row νᵀ W
+            a_n = A["force"]  # (also C[:1]), the contact row νᵀ W
             b["force"][0] = nu_Wh - ref.f_star
             l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
             u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling

@@ -16,3 +16,12 @@ def fill_stack(
 ) -> tuple[float, ...] | None:
     """The problem copied into a solver's stack: the levels' weights, or None (the full path
     decides)."""
+
+def check_stack(
+    products: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    limits: NDArray[np.float64],
+    n_ineq: int,
+) -> bool:
+    """Whether the numbers of a stack's own problem pass ``fill_stack``'s checks where they
+    are."""

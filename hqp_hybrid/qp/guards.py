@@ -182,7 +182,9 @@ class Stack:
     solution's residuals and sides) read three arrays, and one product gives every row's
     value at a point.
     The limits ``[l, lb; u, ub]`` are one (2, p + N) array. Every view below is refilled by
-    each :func:`validate` given this stack.
+    each :func:`validate` given this stack, except for the problem the stack owns
+    (:meth:`own`): that problem's arrays are these views, written by its maker, and
+    :func:`validate` checks their numbers in place.
 
     Args:
         n_var: N.
@@ -195,6 +197,7 @@ class Stack:
         rows, rhs: ``[E; A_1; …; A_L]`` and ``[e; b_1; …; b_L]``.
         products: ``[rows; G0]``, one matrix.
         E, e, A, b: Views of them: E, e, and each level's A_k, b_k.
+        C, l, u, lb, ub: Views of G0's first p rows and of the limits.
         starts: First row of each level in ``rows``.
         live: The levels with rows.
         G0, limits, row_norms: The hard rows, their limits and norms.
@@ -203,14 +206,18 @@ class Stack:
 
     __slots__ = (
         "A",
+        "C",
         "E",
         "G0",
         "_checked",
+        "_owned",
         "_weights",
         "b",
         "data",
         "e",
         "hard",
+        "l",
+        "lb",
         "level_rows",
         "limits",
         "live",
@@ -222,6 +229,8 @@ class Stack:
         "row_norms",
         "rows",
         "starts",
+        "u",
+        "ub",
     )
 
     def __init__(self, n_var: int, level_rows: Sequence[int], n_eq: int, n_ineq: int) -> None:
@@ -248,8 +257,56 @@ class Stack:
         self.A = tuple(self.rows[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.b = tuple(self.rhs[k : k + r] for k, r in zip(starts, self.level_rows, strict=True))
         self.live = tuple(k for k, r in enumerate(self.level_rows) if r > 0)
+        self.C = self.G0[:n_ineq]
+        self.l, self.u = self.limits[0, :n_ineq], self.limits[1, :n_ineq]
+        self.lb, self.ub = self.limits[0, n_ineq:], self.limits[1, n_ineq:]
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         self._checked: Checked | None = None
+        self._owned: tuple[Problem, tuple[float, ...]] | None = None
+
+    def own(self, problem: Problem) -> None:
+        """Take ``problem`` as this stack's own: its arrays are this stack's views (its levels a
+        tuple, in this stack's order), so that :func:`validate` checks its numbers where they
+        are instead of copying them (the last problem owned; a frozen :class:`Problem` of
+        frozen levels cannot change which arrays it holds).
+
+        Raises:
+            ValueError: an array of ``problem`` is not this stack's view of it, a weight is not
+                finite and ≥ 0, or the names do not fit (the message names the field).
+        """
+        levels = problem.levels
+        if type(levels) is not tuple or len(levels) != len(self.level_rows):
+            raise ValueError("problem.levels must be a tuple of one level per row block")
+        weights = []
+        for k, level in enumerate(levels):
+            if level.A is not self.A[k] or level.b is not self.b[k]:
+                raise ValueError(f"levels[{k}] ({level.name!r}): A and b must be the stack's")
+            w = float(level.weight)
+            if not (w >= 0.0 and w < math.inf):
+                raise ValueError(f"levels[{k}].weight ({level.name!r}) = {w} is not >= 0")
+            weights.append(w)
+        for name in ("E", "e", "C", "l", "u", "lb", "ub"):
+            if getattr(problem, name) is not getattr(self, name):
+                raise ValueError(f"problem.{name} must be the stack's")
+        for names, size, what in (
+            (problem.ineq_names, self.n_ineq, "ineq_names"),
+            (problem.bound_names, self.n_var, "bound_names"),
+        ):
+            if names is not None and len(names) != size:
+                raise ValueError(f"{what} has {len(names)} names, expected {size}")
+        self._owned = (problem, tuple(weights))
+
+    @property
+    def shared(self) -> bool:
+        """Whether this stack owns a problem (see :meth:`own`): its arrays are then that
+        problem's, and no other problem may be copied in."""
+        return self._owned is not None
+
+    def owned_weights(self, problem: Problem) -> tuple[float, ...] | None:
+        """The levels' weights of ``problem`` if this stack owns it (see :meth:`own`), else
+        None."""
+        owned = self._owned
+        return owned[1] if owned is not None and owned[0] is problem else None
 
     def checked(self, weights: tuple[float, ...]) -> Checked:
         """The :class:`Checked` of the data in this stack, as views of it (made again only when
@@ -324,6 +381,17 @@ def validate(
             f"level_rows={list(level_rows)}"
         )
     if stack is not None:
+        weights = stack.owned_weights(problem)
+        if weights is not None:  # the stack's own arrays: their numbers checked in place
+            if _guard.check_stack(stack.products, stack.rhs, stack.limits, stack.n_ineq):
+                return stack.checked(weights)
+            return validate(problem, n_var, level_rows, n_eq, n_ineq)  # (its message)
+        if stack.shared:
+            raise ValueError(
+                "problem: this solver's stack holds the arrays of the problem it owns (a "
+                "formulation's); another problem copied in would overwrite them: solve it "
+                "with a solver of its own"
+            )
         fast = _validate_into(problem, stack)
         if fast is not None:
             return fast

@@ -83,6 +83,10 @@ class HierarchicalSolver:
         backend: ``"daqp"``, ``"proxqp"`` or ``"qpsolvers:<name>"``.
         settings: Numerical settings (:class:`~hqp_hybrid.qp.SolverSettings`); None for the
             defaults.
+        stack: The buffers to solve from (a :class:`~hqp_hybrid.qp.guards.Stack` of these
+            dimensions), shared with the problems that it owns (their arrays are its views:
+            their numbers are checked where they are, not copied); the solver then solves only
+            those. None: its own, each problem copied in.
 
     Raises:
         InvalidArgument: an argument is out of range (the message names it).
@@ -98,6 +102,7 @@ class HierarchicalSolver:
         priorities: str = "strict",
         backend: str = "daqp",
         settings: SolverSettings | None = None,
+        stack: Stack | None = None,
     ) -> None:
         self.n_var = _validate.count(n_var, "n_var")
         rows = tuple(level_rows)
@@ -133,7 +138,17 @@ class HierarchicalSolver:
             native = self.backend == "daqp"
         # each solve's data, copied in by the guard: the stacked levels and the hard rows
         # [C; I] (the identity block written once) with their limits
-        self._stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        if stack is None:
+            stack = Stack(self.n_var, self.level_rows, self.n_eq, self.n_ineq)
+        else:
+            _validate.instance(stack, Stack, "stack")
+            shape = (stack.n_var, stack.level_rows, stack.n_eq, stack.n_ineq)
+            if shape != (self.n_var, self.level_rows, self.n_eq, self.n_ineq):
+                raise InvalidArgument(
+                    f"stack has n_var, level_rows, n_eq, n_ineq = {shape}, the solver "
+                    f"{(self.n_var, self.level_rows, self.n_eq, self.n_ineq)}"
+                )
+        self._stack = stack
         self._native = (
             NativeHierarchy(self._stack, settings.max_iter)
             if native and priorities == "strict"
@@ -143,7 +158,10 @@ class HierarchicalSolver:
         self._names_of: tuple[object, object, tuple[RowName, ...]] | None = None
         # the levels whose backoffs were last checked, and their band's (k, j, row, a, backoff)
         # (k = −1: none), kept while the band level's matrix cannot change (read-only, its own)
-        self._band_of: tuple[tuple[Level, ...], tuple[int, int, int, float, float]] | None = None
+        # (and the levels' tuple itself, when they came as one)
+        self._band_of: (
+            tuple[tuple[Level, ...], tuple[int, int, int, float, float], object] | None
+        ) = None
         self._default_ineq = tuple(f"ineq[{i}]" for i in range(self.n_ineq))
         self._default_bounds = tuple(f"x[{i}]" for i in range(self.n_var))
         self._warm: list[FloatArray | None] = [None] * n_slots
@@ -173,13 +191,34 @@ class HierarchicalSolver:
         self._at_cache: dict[bytes, tuple[_RowSides, WorkingSet | None, bool]] = {}
         self._at_names: tuple[RowName, ...] | None = None
         self._named: dict[bytes, tuple[str, ...]] = {}
+        self._raised: tuple[int, float] | None = None  # a band's variable's lower limit, kept
 
     def solve(self, problem: Problem) -> QPResult:
-        """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`).
+        """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`). The
+        problem's numbers are left as they were (a band that opens raises its variable's lower
+        bound in the stack for this call only).
 
         Raises:
-            ValueError: a shape does not match the dimensions given at construction.
+            ValueError: a shape does not match the dimensions given at construction; or the
+                solver's stack is shared (``stack`` given) and does not own ``problem``.
         """
+        self._raised = None
+        try:
+            return self._solve(problem)
+        finally:
+            if self._raised is not None:  # (row of G0, lower limit): as the problem gives it
+                row, lower = self._raised
+                self._stack.hard.lo0[row] = lower
+
+    def _make_band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
+        """:meth:`_band`, its variable's lower limit kept for :meth:`solve` to put back."""
+        band = self._band(problem, checked, hard)
+        if band is not None:
+            self._raised = (band.row, float(hard.lo0[band.row]))
+        return band
+
+    def _solve(self, problem: Problem) -> QPResult:
+        """:meth:`solve`'s work."""
         stack = self._stack  # (HardRows and checked keep views of it only for this call)
         checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq, stack)
         n_levels = len(self.level_rows)
@@ -189,7 +228,12 @@ class HierarchicalSolver:
         hard = stack.hard
         ws = self._working_set
         strict = self.priorities == "strict"
-        band = self._band(problem, checked, hard) if strict else None
+        # the band (strict): checked now for levels not seen before, else made only on the
+        # ticks that read it (the equality-first step does not)
+        band: Band | None = None
+        band_made = not strict
+        if strict and not self._band_known(problem.levels, hard):
+            band, band_made = self._make_band(problem, checked, hard), True
         native = self._native
         if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
@@ -200,6 +244,8 @@ class HierarchicalSolver:
                 self._hit_rate >= 0.5 or self._since_probe >= _PROBE
             ):
                 self._since_probe = 0
+                if not band_made:
+                    band, band_made = self._make_band(problem, checked, hard), True
                 found = self._certified(hard, ws, band)
                 self._hit_rate += _RATE_GAIN * (float(found is not None) - self._hit_rate)
                 if found is not None:
@@ -213,10 +259,14 @@ class HierarchicalSolver:
             found = self._equality_first(checked, strict)
             if found is not None:  # (x finite) the levels' residuals and the sides at x
                 x, residuals, code = found
+                if not code.strip(b"\0"):  # no row at a limit
+                    return self._result(x, "solved", checked, n_levels, (), 0, residuals)
                 active, _, beyond = self._sides(code, self._names(problem))
                 if not beyond:  # (no row leaves its limits)
                     return self._result(x, "solved", checked, n_levels, active, 0, residuals)
         iterations = 0
+        if not band_made:
+            band = self._make_band(problem, checked, hard)
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         if native is not None:
             x, iterations, band_set = self._native_certified(hard, band)
@@ -481,29 +531,44 @@ class HierarchicalSolver:
                 return x
         return None
 
+    def _band_known(self, levels: Sequence[Level], hard: HardRows) -> bool:
+        """Whether :meth:`_band` has checked these levels (the objects last checked, its answer
+        kept) and the band's variable still has a finite lower bound: then the band is made
+        only on the ticks that read it (the equality-first step never does)."""
+        cached = self._band_of
+        if cached is None:
+            return False
+        if levels is not cached[2]:  # (a tuple of frozen levels is the same levels)
+            if len(levels) != len(cached[0]) or not all(map(operator.is_, levels, cached[0])):
+                return False
+        k, row = cached[1][0], cached[1][2]
+        return k < 0 or math.isfinite(float(hard.lo0[row]))
+
     def _band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
         """The module's ``_band``, its checks skipped while the levels are the objects last checked
         (frozen: the same backoffs) and the band level's own matrix is read-only (the same
         variable and coefficient): then only the target b/a and the variable's lower bound are
         new (the bound checked finite again)."""
         levels = problem.levels
-        cached = self._band_of
-        if cached is not None and len(levels) == len(cached[0]):
-            if all(map(operator.is_, levels, cached[0])):
-                k, j, row, a, backoff = cached[1]
-                if k < 0:
-                    return None
-                if math.isfinite(float(hard.lo0[row])):
-                    return Band(k, j, row, float(checked.b[k][0]) / a, backoff)
+        if self._band_known(levels, hard):
+            k, j, row, a, backoff = self._band_of[1]  # type: ignore[index]
+            return None if k < 0 else Band(k, j, row, float(checked.b[k][0]) / a, backoff)
         band = _band(problem, checked, hard)
         self._band_of = None
+        same = levels if type(levels) is tuple else None  # (a list may change in place)
         if band is None:
-            self._band_of = (tuple(levels), (-1, 0, 0, 0.0, 0.0))
+            self._band_of = (tuple(levels), (-1, 0, 0, 0.0, 0.0), same)
         else:
             A = levels[band.k].A
-            if type(A) is np.ndarray and not A.flags.writeable and A.base is None:
+            # (read-only and its own, or a read-only view of a problem the stack owns, whose
+            # maker never writes it)
+            if (
+                type(A) is np.ndarray
+                and not A.flags.writeable
+                and (A.base is None or self._stack.owned_weights(problem) is not None)
+            ):
                 a = float(A[0, band.j])
-                self._band_of = (tuple(levels), (band.k, band.j, band.row, a, band.backoff))
+                self._band_of = (tuple(levels), (band.k, band.j, band.row, a, band.backoff), same)
         return band
 
     def _names(self, problem: Problem) -> tuple[RowName, ...]:
