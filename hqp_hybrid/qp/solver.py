@@ -211,7 +211,7 @@ class HierarchicalSolver:
                 self._stack.hard.lo0[row] = lower
 
     def _make_band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
-        """:meth:`_band`, its variable's lower limit kept for :meth:`solve` to put back."""
+        """``_band``, its variable's lower limit kept for :meth:`solve` to put back."""
         band = self._band(problem, checked, hard)
         if band is not None:
             self._raised = (band.row, float(hard.lo0[band.row]))
@@ -532,7 +532,7 @@ class HierarchicalSolver:
         return None
 
     def _band_known(self, levels: Sequence[Level], hard: HardRows) -> bool:
-        """Whether :meth:`_band` has checked these levels (the objects last checked, its answer
+        """Whether ``_band`` has checked these levels (the objects last checked, its answer
         kept) and the band's variable still has a finite lower bound: then the band is made
         only on the ticks that read it (the equality-first step never does)."""
         cached = self._band_of
