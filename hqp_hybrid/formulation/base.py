@@ -190,7 +190,8 @@ class Formulation(ABC):
         return self._basis
 
     def stack(self, contact: bool) -> Stack:
-        """The buffers behind the problems of one mode (:attr:`ModeArrays.stack`): a
+        """The buffers behind the problems of one mode (the ``stack`` of
+        :class:`~hqp_hybrid.formulation.base.ModeArrays`): a
         :class:`~hqp_hybrid.qp.HierarchicalSolver` built on it solves them where they are."""
         return self._modes[contact].stack
 
@@ -230,7 +231,7 @@ class Formulation(ABC):
 class ModeArrays:
     """The arrays of one contact mode's problem, allocated once and filled in place each tick.
 
-    They are the views of one :class:`~hqp_hybrid.qp.guards.Stack` (:attr:`stack`), the
+    They are the views of one :class:`~hqp_hybrid.qp.guards.Stack` (``stack``), the
     layout a :class:`~hqp_hybrid.qp.HierarchicalSolver` solves from: a solver built on that
     stack takes the problems of :meth:`problem` as they are, their numbers checked where they
     are, nothing copied (solving another problem with that solver copies it into the same

@@ -267,8 +267,9 @@ class Stack:
     def own(self, problem: Problem) -> None:
         """Take ``problem`` as this stack's own: its arrays are this stack's views (its levels a
         tuple, in this stack's order), so that :func:`validate` checks its numbers where they
-        are instead of copying them (the last problem owned; a frozen :class:`Problem` of
-        frozen levels cannot change which arrays it holds).
+        are instead of copying them (the last problem owned; a frozen
+        :class:`~hqp_hybrid.qp.problem.Problem` of frozen levels cannot change which arrays it
+        holds).
 
         Raises:
             ValueError: an array of ``problem`` is not this stack's view of it, a weight is not
