@@ -495,6 +495,28 @@ double scale_column(Column&& column) {
   return c;
 }
 
+// Q = [T, ν] (m × m, orthonormal) of hqp_hybrid.selection.tangent_basis, with ν the first three
+// entries of ``nu`` (ν padded to m): v = ν + sign(ν₀) e₀ and the Householder reflector
+// H = I − (2 / vᵀv) v vᵀ, whose last two columns span ν⊥ exactly, are T's first two; for m = 6
+// T's rotation block is the identity; Q's last column is ``nu``. I in free mode (no ``nu``).
+// The same arithmetic, in the same order, as the Python function.
+Mat task_basis(const std::optional<nv::VectorView>& nu, Index m) {
+  Mat Q = Mat::Identity(m, m);
+  if (!nu) return Q;
+  const double n0 = (*nu)[0], n1 = (*nu)[1], n2 = (*nu)[2];
+  const double v[3] = {n0 + (n0 >= 0.0 ? 1.0 : -1.0), n1, n2};
+  const double c = 2.0 / (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  Q.topLeftCorner(3, 3).setZero();
+  for (Index i = 0; i < 3; ++i)
+    for (Index j = 1; j < 3; ++j) Q(i, j - 1) = (i == j ? 1.0 : 0.0) - c * (v[i] * v[j]);
+  if (m == 6) {
+    Q.block(3, 3, 3, 3).setZero();
+    Q.block(3, 2, 3, 3).setIdentity();
+  }
+  Q.col(m - 1) = *nu;
+  return Q;
+}
+
 // τ_b = h − Jᵀ comp (N·m), QP-D's torque offset: τ(x) = M q̈ − Jᵀ ν f + τ_b (comp = c_t S_p F_c).
 Vec qp_d_offset(const nv::VectorView& h, const nv::MatrixView& J, const nv::VectorView& comp) {
   return h - J.transpose() * comp;
@@ -507,26 +529,29 @@ nb::object qp_d_bias(handle h_, handle J_, handle comp_) {
   return out;
 }
 
-// QP-D's rows of one tick (hqp_hybrid.formulation.qp_d), written into the formulation's arrays:
+// QP-D's rows of one tick (hqp_hybrid.formulation.qp_d), written into the formulation's arrays,
+// with Q = task_basis(ν) (I in free mode, ``nu`` None):
 //   [A_motion | b_motion] = the first ``rows`` rows of Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] (m × (N +
 //         1), N unknowns; the zero column is f's, in contact), its scale column divided by −c,
 //         c the norm of those ``rows`` entries (1 below 1e-9);
 //   posture (strict priorities; skipped when A_post is None): [U, 0] and U q̈₀, M = Uᵀ U;
 //   C = [M, −Jᵀν] (in contact; M in free mode), E = [νᵀJ, 0] and e = −νᵀ J̇q̇ (in contact), νᵀJ
 //         being the product's last row (Q's last column is ν);
-//   l = τ_lo − τ_b, u = τ_hi − τ_b with τ_b = h − Jᵀ comp.
+//   l = τ_lo − τ_b, u = τ_hi − τ_b with τ_b = h − Jᵀ comp;
+//   the scale level's target c and the scale's upper bound c (σ = c s ≤ c: the last entry of
+//         ub), and the force level's target f* (in contact).
 // Returns (c, τ_b).
 nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, handle damping_,
-                    handle Q_, handle qdd0_, handle h_, handle comp_, handle nu_, handle tau_lo_,
+                    handle qdd0_, handle h_, handle comp_, handle nu_, handle tau_lo_,
                     handle tau_hi_, std::int64_t rows, handle A_motion_, handle b_motion_,
                     handle A_post_, handle b_post_, handle C_, handle E_, handle e_, handle l_,
-                    handle u_) {
+                    handle u_, handle b_scale_, handle b_force_, handle ub_, double f_star) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
   const auto nu = nv::optional_vector(nu_, m, "nu");
   const Index n_var = n + (nu ? 2 : 1);
   if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
-  const auto Q = nv::matrix(Q_, m, m, "Q");
+  const Mat Q = task_basis(nu, m);
   const auto dJv = nv::vector(dJv_, m, "dJv");
   const auto damping = nv::vector(damping_, m, "damping");
   auto A_motion = nv::out_matrix(A_motion_, rows, n_var, "A_motion");
@@ -557,29 +582,37 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
   tau_b = qp_d_offset(nv::vector(h_, n, "h"), J, nv::vector(comp_, m, "compensation"));
   nv::out_vector(l_, n, "l") = nv::vector(tau_lo_, n, "tau_lo") - tau_b;
   nv::out_vector(u_, n, "u") = nv::vector(tau_hi_, n, "tau_hi") - tau_b;
+  nv::out_vector(b_scale_, 1, "b_scale")[0] = c;
+  nv::out_vector(ub_, n_var, "ub")[n_var - 1] = c;
+  if (nu) nv::out_vector(b_force_, 1, "b_force")[0] = f_star;
   return nb::make_tuple(c, tau_b_obj);
 }
 
 // QP-K's rows of one tick (hqp_hybrid.formulation.qp_k), written into the formulation's
-// arrays, or None when J Jᵀ is not positive definite (the tool Jacobian lost rank):
+// arrays, or None when J Jᵀ is not positive definite (the tool Jacobian lost rank), with
+// Q = task_basis(ν) (I in free mode, ``nu`` None):
 //   [W h, W] = (J Jᵀ)⁻¹ [J h, J] (Cholesky), W the wrench map of τ;
 //   [A_motion | b_motion] = the first ``rows`` rows of Qᵀ [W h, W, w_p − w_d, W h + w_d − comp]
 //         (m × (n + 3)) without its first column, its scale column divided by −c, c the norm of
 //         those ``rows`` entries (1 below 1e-9);
 //   posture (n > m; skipped when A_post is None): N_K = I − Jᵀ W and N_K (h + τ_post);
 //   the contact row (``contact_row`` given: its first n entries; also ``contact_C``'s, when
-//         given) νᵀ W, the product's last row (Q's last column is ν).
+//         given) νᵀ W, the product's last row (Q's last column is ν);
+//   the scale level's target c and the scale's upper bound c (σ = c s ≤ c: entry n of ub);
+//   with the contact row and ``b_force`` given: the force level's target νᵀ W h − f*, and the
+//         contact row's limits l = νᵀ W h − f_max, u = νᵀ W h (one entry each).
 // Returns (c, νᵀ W h) (the second 0 without a contact row).
 nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle comp_,
-                     handle Q_, handle posture_, std::int64_t rows, handle A_motion_,
+                     handle nu_, handle posture_, std::int64_t rows, handle A_motion_,
                      handle b_motion_, handle A_post_, handle b_post_, handle contact_row_,
-                     handle contact_C_) {
+                     handle contact_C_, handle b_scale_, handle ub_, handle b_force_,
+                     handle l_, handle u_, double f_star, double f_max) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
   if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
   const auto h = nv::vector(h_, n, "h");
   const auto damping = nv::vector(damping_, m, "damping");
-  const auto Q = nv::matrix(Q_, m, m, "Q");
+  const Mat Q = task_basis(nv::optional_vector(nu_, m, "nu"), m);
   auto A_motion = nv::out_matrix(A_motion_, rows, n + 1, "A_motion");
   auto b_motion = nv::out_vector(b_motion_, rows, "b_motion");
   Eigen::LLT<Mat> llt(J * J.transpose());
@@ -610,7 +643,14 @@ nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle 
     if (!contact_C_.is_none())
       nv::out_matrix(contact_C_, 1, n + 1, "contact_C").row(0).head(n) = row.row(0).head(n);
     nu_Wh = out(m - 1, 0);
+    if (!b_force_.is_none()) {
+      nv::out_vector(b_force_, 1, "b_force")[0] = nu_Wh - f_star;
+      nv::out_vector(l_, 1, "l")[0] = nu_Wh - f_max;  // (l, u: the contact row's alone)
+      nv::out_vector(u_, 1, "u")[0] = nu_Wh;
+    }
   }
+  if (!b_scale_.is_none()) nv::out_vector(b_scale_, 1, "b_scale")[0] = c;
+  if (!ub_.is_none()) nv::out_vector(ub_, n + 1, "ub")[n] = c;
   return nb::make_tuple(c, nu_Wh);
 }
 
@@ -655,17 +695,21 @@ NB_MODULE(_kernels, mod) {
           "(q̈, f) that τ produces against the rigid surface of QP-D's model; with scale, "
           "(x, f), x = (q̈, f, scale) in contact, (q̈, scale) in free mode.");
   mod.def("qp_d_rows", &qp_d_rows, nb::arg("J"), nb::arg("M"), nb::arg("U"), nb::arg("dJv"),
-          nb::arg("a_p"), nb::arg("damping"), nb::arg("Q"), nb::arg("qdd0"), nb::arg("h"),
+          nb::arg("a_p"), nb::arg("damping"), nb::arg("qdd0"), nb::arg("h"),
           nb::arg("compensation"), nb::arg("nu").none(), nb::arg("tau_lo"), nb::arg("tau_hi"),
           nb::arg("rows"), nb::arg("A_motion"), nb::arg("b_motion"), nb::arg("A_post").none(),
           nb::arg("b_post").none(), nb::arg("C"), nb::arg("E"), nb::arg("e"), nb::arg("l"),
-          nb::arg("u"),
+          nb::arg("u"), nb::arg("b_scale"), nb::arg("b_force").none(), nb::arg("ub"),
+          nb::arg("f_star"),
           "QP-D's rows of one tick written in place; returns (c, tau_b).");
   mod.def("qp_k_rows", &qp_k_rows, nb::arg("J"), nb::arg("h"), nb::arg("w_p"),
-          nb::arg("damping"), nb::arg("compensation"), nb::arg("Q"), nb::arg("posture"),
+          nb::arg("damping"), nb::arg("compensation"), nb::arg("nu").none(), nb::arg("posture"),
           nb::arg("rows"), nb::arg("A_motion"), nb::arg("b_motion"), nb::arg("A_post").none(),
           nb::arg("b_post").none(), nb::arg("contact_row").none(),
-          nb::arg("contact_C").none() = nb::none(),
+          nb::arg("contact_C").none() = nb::none(), nb::arg("b_scale").none() = nb::none(),
+          nb::arg("ub").none() = nb::none(), nb::arg("b_force").none() = nb::none(),
+          nb::arg("l").none() = nb::none(), nb::arg("u").none() = nb::none(),
+          nb::arg("f_star") = 0.0, nb::arg("f_max") = 0.0,
           "QP-K's rows of one tick written in place; (c, nu^T W h), or None (J J^T singular).");
   mod.def("qp_d_bias", &qp_d_bias, nb::arg("h"), nb::arg("J"), nb::arg("compensation"),
           "QP-D's torque offset tau_b = h - J^T compensation (N·m).");

@@ -277,11 +277,12 @@ def test_qp_d_rows_kernel_names_bad_arrays(panda):
     arrays = formulation._modes[True]
     args = dict(
         J=state.J, M=state.M, U=state.M_chol, dJv=state.dJv, a_p=ref.a_p, damping=ref.damping,
-        Q=formulation.task_basis(ref), qdd0=ref.posture, h=state.h,
+        qdd0=ref.posture, h=state.h,
         compensation=ref.compensation, nu=ref.nu, tau_lo=bounds.tau_lo, tau_hi=bounds.tau_hi,
         rows=5, A_motion=arrays.A["motion"], b_motion=arrays.b["motion"],
         A_post=arrays.A["posture"],
         b_post=arrays.b["posture"], C=arrays.C, E=arrays.E, e=arrays.e, l=arrays.l, u=arrays.u,
+        b_scale=arrays.b["scale"], b_force=arrays.b["force"], ub=arrays.ub, f_star=ref.f_star,
     )  # fmt: skip
     _kernels.qp_d_rows(**args)
     with pytest.raises(ValueError, match="A_motion"):

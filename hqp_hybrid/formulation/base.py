@@ -172,22 +172,6 @@ class Formulation(ABC):
         else:
             self.weights = dict.fromkeys(self.order, 1.0)
         self.qdd_limits = qdd_limits
-        self._free_basis = np.eye(m)  # T in free mode (S_p = I)
-        self._basis_key: bytes | None = None  # the normal of the last contact basis
-        self._basis = np.eye(m)
-
-    def task_basis(self, ref: Reference) -> np.ndarray:
-        """Q = [T, ν] (m × m, orthonormal) in contact, T = :attr:`~hqp_hybrid.laws.Reference.T`
-        and ν padded to m: Qᵀ X is the motion rows Tᵀ X and then the normal row νᵀ X, in one
-        product. I (= T) in free mode. Made again only when the normal changed since the
-        last contact tick (a plane's never does)."""
-        if ref.normal is None:
-            return self._free_basis
-        key = ref.normal.tobytes()  # the normal's exact bits: the same Q, or a new one
-        if key != self._basis_key:
-            self._basis = np.column_stack((ref.T, ref.nu))
-            self._basis_key = key
-        return self._basis
 
     def stack(self, contact: bool) -> Stack:
         """The buffers behind the problems of one mode (the ``stack`` of

@@ -99,13 +99,23 @@ class QPD(Formulation):
         self._modes: dict[bool, ModeArrays] = {}
         # the motion level in one product: the first rows of Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇] are
         # [A_motion, b_motion] (the zero column is f's, in contact), the scale's column then
-        # divided by −c (with Q = [T, ν], Formulation.task_basis: the last row is νᵀ J, in
+        # divided by −c (with Q = [T, ν], T = Reference.T: the last row is νᵀ J, in
         # contact, the contact row)
         self._motion_rows: dict[bool, int] = {}
+        # each mode's arrays the build's compiled call writes, in its order
+        self._outputs: dict[bool, tuple[np.ndarray | None, ...]] = {}
+        strict = not self.weighted
         for contact in (False, True):
             dims = self.dims(contact)
             self._motion_rows[contact] = dims.level_rows["motion"]
             arrays = ModeArrays(self, dims)
+            A, b = arrays.A, arrays.b
+            self._outputs[contact] = (
+                A["motion"], b["motion"],
+                A["posture"] if strict else None, b["posture"] if strict else None,
+                arrays.C, arrays.E, arrays.e, arrays.l, arrays.u,
+                b["scale"], b["force"] if contact else None, arrays.ub,
+            )  # fmt: skip
             arrays.A["scale"][0, -1] = 1.0  # s = 1 (as σ = c s: σ = c)
             arrays.lb[-1] = 0.0
             if contact:
@@ -138,7 +148,8 @@ class QPD(Formulation):
         qdd0 = ref.posture
         # Tᵀ (J q̈ + J̇q̇ − s (a_p − a_d) − a_d) = 0, a_d = −K_d ẋ: s scales all but the damping;
         # the motion level [A | b] as one product Qᵀ [J, 0, a_p − a_d, a_d − J̇q̇], the posture,
-        # C = [M, −Jᵀν], the contact row and the torque rows' limits, in one compiled call
+        # C = [M, −Jᵀν], the contact row, the torque rows' limits and the scale's and force's
+        # targets and bounds in one compiled call
         strict = not self.weighted
         unit, tau_b = _kernels.qp_d_rows(
             J,
@@ -147,7 +158,6 @@ class QPD(Formulation):
             state.dJv,
             ref.a_p,
             ref.damping,
-            self.task_basis(ref),
             qdd0,
             state.h,
             ref.compensation,
@@ -155,33 +165,22 @@ class QPD(Formulation):
             bounds.tau_lo,
             bounds.tau_hi,
             self._motion_rows[contact],
-            A["motion"],
-            b["motion"],
-            A["posture"] if strict else None,
-            b["posture"] if strict else None,
-            arrays.C,
-            arrays.E,
-            arrays.e,
-            arrays.l,
-            arrays.u,
+            *self._outputs[contact],
+            ref.f_star,
         )
-        b["scale"][0] = unit
         if not strict:  # the posture projected: L_Mᵀ N̄, N̄ = I − J̄ J (the f and s columns stay 0)
             JMi = J @ state.M_inv
             Lam_JMi = np.linalg.solve(JMi @ J.T, JMi)  # Λ J M⁻¹ = J̄ᵀ
             P = L_t - (L_t @ Lam_JMi.T) @ J
             A["posture"][:, :n] = P
             b["posture"][:] = P @ qdd0
-        ub = arrays.ub
-        if contact:
-            b["force"][0] = ref.f_star
         if not arrays.same_bounds(bounds):
+            ub = arrays.ub
             if contact:
                 ub[n] = np.inf if bounds.max_force is None else bounds.max_force
             if self.qdd_limits:
                 arrays.lb[:n] = bounds.qdd_lo
                 ub[:n] = bounds.qdd_hi
-        ub[-1] = unit
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return DTick(qp, state, tau_b, ref.nu if contact else None, unit, arrays.names)
 

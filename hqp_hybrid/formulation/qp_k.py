@@ -94,17 +94,26 @@ class QPK(Formulation):
         self._s_names = [("s_min", "")]
         self._modes: dict[bool, ModeArrays] = {}
         # the motion level and the normal row in one product: Qᵀ [W h, W, w_p − w_d,
-        # W h + w_d − c_t S_p F_c] with Q = [T, ν] (Formulation.task_basis) is [·, A_motion,
+        # W h + w_d − c_t S_p F_c] with Q = [T, ν] (T = Reference.T) is [·, A_motion,
         # b_motion] on its first rows and [νᵀ W h, νᵀ W, ·, ·] on its last in contact; the
         # scale's column then divided by −c (``cpp/kernels.cpp``, qp_k_rows)
         self._motion_rows: dict[bool, int] = {}
-        # the hard rows: the contact row (also the force level's matrix), then q̈'s
-        self._contact_C: dict[bool, np.ndarray | None] = {}
+        # each mode's arrays the build's compiled call writes, in its order (the hard rows:
+        # the contact row, also the force level's matrix, then q̈'s)
+        self._outputs: dict[bool, tuple[np.ndarray | None, ...]] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             self._motion_rows[contact] = dims.level_rows["motion"]
             arrays = ModeArrays(self, dims)
-            self._contact_C[contact] = arrays.C[:1] if contact else None
+            A, b = arrays.A, arrays.b
+            posture = n > m
+            self._outputs[contact] = (
+                A["motion"], b["motion"],
+                A["posture"] if posture else None, b["posture"] if posture else None,
+                A["force"] if contact else None, arrays.C[:1] if contact else None,
+                b["scale"], arrays.ub, b["force"] if contact else None,
+                arrays.l[:1] if contact else None, arrays.u[:1] if contact else None,
+            )  # fmt: skip
             arrays.A["scale"][0, n] = 1.0
             arrays.A["scale"].flags.writeable = False
             arrays.lb[n] = 0.0
@@ -121,37 +130,28 @@ class QPK(Formulation):
         n = self.n
         contact = ref.normal is not None
         arrays = self._modes[contact]
-        A, b, C, l, u = arrays.A, arrays.b, arrays.C, arrays.l, arrays.u  # noqa: E741
-        posture = n > self.m
+        A, C, l, u = arrays.A, arrays.C, arrays.l, arrays.u  # noqa: E741
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole;
-        # W = (J Jᵀ)⁻¹ J, the motion level, the posture rows and the contact row νᵀ W in one
-        # compiled call
+        # W = (J Jᵀ)⁻¹ J, the motion level, the posture rows, the contact row νᵀ W and the
+        # scale's and force's targets and bounds in one compiled call
         found = _kernels.qp_k_rows(
             state.J,
             state.h,
             ref.w_p,
             ref.damping,
             ref.compensation,
-            self.task_basis(ref),
+            ref.nu if contact else None,
             ref.posture,
             self._motion_rows[contact],
-            A["motion"],
-            b["motion"],
-            A["posture"] if posture else None,
-            b["posture"] if posture else None,
-            A["force"] if contact else None,
-            self._contact_C[contact],
+            *self._outputs[contact],
+            ref.f_star,
+            np.inf if bounds.max_force is None else bounds.max_force,
         )
         if found is None:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
         unit, nu_Wh = found
-        a_n = None
-        if contact:
-            a_n = A["force"]  # (also C[:1]), the contact row νᵀ W
-            b["force"][0] = nu_Wh - ref.f_star
-            l[0] = nu_Wh - (np.inf if bounds.max_force is None else bounds.max_force)
-            u[0] = nu_Wh  # νᵀWτ low: pushing hard; high: pulling
-        b["scale"][0] = unit
+        # the contact row νᵀ W (also C's first): νᵀWτ low is pushing hard, high pulling
+        a_n = A["force"] if contact else None
         if self.qdd_limits:
             offset = _qdd_offset(state, ref)  # q̈ = M⁻¹τ − offset
             k = 1 if contact else 0
@@ -161,7 +161,6 @@ class QPK(Formulation):
         if not arrays.same_bounds(bounds):
             arrays.lb[:n] = bounds.tau_lo
             arrays.ub[:n] = bounds.tau_hi
-        arrays.ub[n] = unit
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
         return KTick(qp, a_n, nu_Wh, unit, arrays.names)
 
