@@ -42,7 +42,6 @@ using nb::handle;
 namespace {
 
 constexpr double kRankTol = 1e-10;
-constexpr double kPivotTol = 1e-10;  // an LU pivot at most this (relative): singular
 
 // Copies of a 2-D and a 1-D float64 array (read through numpy's C API: cpp/numpy_views.hpp).
 Mat matrix_of(handle a, const char* name) { return nv::matrix(a, -1, -1, name); }
@@ -444,25 +443,108 @@ nb::bytes sides(handle v_, handle lo_, handle hi_, double tol) {
 // rows of the last level with rows (``first``, ``rows``), 0 elsewhere, the x of
 //   [ D   S ] [y]   [rhs]
 //   [ Sᵀ  0 ] [x] = [ 0 ]
-// by one LU with partial pivoting, or None when a pivot is at most 1e-10 of the largest (the
-// system is singular: dependent rows or x not determined) or x is not finite.
+// i.e. min ‖A_L x − b_L‖ subject to H x = h, H every other row of S (held exactly). Solved by
+// the null-space method, not by one LU of that (|S| + N)-square system (a third of the time at
+// these sizes, measured):
+//   1. a row of H with one nonzero entry a_ij fixes x_j = h_i / a_ij (exactly: a level such as
+//      "s = 1" gives its variable its target to the last bit, at the bound it shares);
+//   2. the other rows of H on the variables left free, H_F w = h − H_fixed x_fixed: an LU with
+//      full pivoting of H_F gives a solution w₀ and a basis Z of null(H_F);
+//   3. the last level in null(H): w = w₀ + Z z, z the least-squares solution of
+//      A_F Z z ≈ b_L − A_L x_fixed − A_F w₀ (a pivoted QR).
+// None when the system is singular: a row of H without a nonzero entry or two fixing one
+// variable, H_F without full row rank, or A_F Z without full column rank (x not determined; a
+// pivot at most 1e-10 of the largest counts as zero), or when x is not finite. ``Max`` bounds
+// the sizes (N, the rows of H and of A_L) so that no matrix is allocated (Eigen::Dynamic: any).
+template <int Max>
+std::optional<Vec> null_space_x(const nv::MatrixView& P, const nv::VectorView& r, Index first,
+                                Index rows) {
+  using M = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, Max, Max>;
+  using V = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, Max, 1>;
+  using Indices = Eigen::Matrix<Index, Eigen::Dynamic, 1, 0, Max, 1>;
+  const Index N = P.cols(), p = r.size();
+  Vec x = Vec::Zero(N);
+  Eigen::Matrix<char, Eigen::Dynamic, 1, 0, Max, 1> fixed = decltype(fixed)::Zero(N);
+  Indices coupled(p - rows);  // rows of H with two nonzero entries or more
+  Index h = 0;
+  for (Index i = 0; i < p; ++i) {
+    if (i == first) i += rows;
+    if (i >= p) break;
+    Index nonzero = 0, at = 0;
+    for (Index j = 0; j < N; ++j)
+      if (P(i, j) != 0.0) ++nonzero, at = j;
+    if (nonzero == 0) return std::nullopt;
+    if (nonzero > 1) {
+      coupled[h++] = i;
+      continue;
+    }
+    if (fixed[at]) return std::nullopt;
+    fixed[at] = 1;
+    x[at] = r[i] / P(i, at);
+  }
+  Indices free(N);
+  Index d = 0;
+  for (Index j = 0; j < N; ++j)
+    if (!fixed[j]) free[d++] = j;
+  if (h > d) return std::nullopt;
+  // the rows' targets less the fixed variables' share
+  auto target = [&](Index i) {
+    double v = r[i];
+    for (Index j = 0; j < N; ++j)
+      if (fixed[j]) v -= P(i, j) * x[j];
+    return v;
+  };
+  M HF(h, d);
+  V rhs(h);
+  for (Index k = 0; k < h; ++k) {
+    rhs[k] = target(coupled[k]);
+    for (Index c = 0; c < d; ++c) HF(k, c) = P(coupled[k], free[c]);
+  }
+  const Index dof = d - h;
+  V w(d);
+  M Z(d, dof);
+  if (h > 0) {
+    Eigen::FullPivLU<M> lu(HF);
+    lu.setThreshold(kRankTol);
+    if (lu.rank() < h) return std::nullopt;
+    w = lu.solve(rhs);
+    if (dof > 0) Z = lu.kernel();
+  } else {
+    w.setZero();
+    Z.setIdentity();
+  }
+  if (dof > 0) {
+    if (rows < dof) return std::nullopt;
+    M AF(rows, d);
+    V c(rows);
+    for (Index k = 0; k < rows; ++k) {
+      c[k] = target(first + k);
+      for (Index col = 0; col < d; ++col) AF(k, col) = P(first + k, free[col]);
+    }
+    c.noalias() -= AF * w;
+    const M B = AF * Z;
+    Eigen::ColPivHouseholderQR<M> qr(B);
+    qr.setThreshold(kRankTol);
+    if (qr.rank() < dof) return std::nullopt;
+    w.noalias() += Z * qr.solve(c);
+  }
+  for (Index c = 0; c < d; ++c) x[free[c]] = w[c];
+  if (!x.allFinite()) return std::nullopt;
+  return x;
+}
+
+// null_space_x without allocations up to 16 variables and 16 rows in H and in A_L (about 20 KiB
+// of stack), else with them.
+constexpr int kSmall = 16;
+
 std::optional<Vec> augmented_x(const nv::MatrixView& P, const nv::VectorView& r,
                                std::int64_t first, std::int64_t rows) {
   const Index N = P.cols(), p = r.size();
   if (p > P.rows() || first < 0 || rows < 0 || first + rows > p)
     throw nb::value_error("augmented_solution: the last level's rows lie outside the stack's");
-  Mat K = Mat::Zero(p + N, p + N);
-  for (Index i = first; i < first + rows; ++i) K(i, i) = 1.0;
-  K.topRightCorner(p, N) = P.topRows(p);
-  K.bottomLeftCorner(N, p) = P.topRows(p).transpose();
-  Vec b = Vec::Zero(p + N);
-  b.head(p) = r;
-  const Eigen::PartialPivLU<Mat> lu(K);
-  const Vec pivots = lu.matrixLU().diagonal().cwiseAbs();
-  if (!(pivots.minCoeff() > kPivotTol * pivots.maxCoeff())) return std::nullopt;
-  const Vec z = lu.solve(b);
-  if (!z.allFinite()) return std::nullopt;
-  return Vec(z.tail(N));
+  if (N <= kSmall && p - rows <= kSmall && rows <= kSmall)
+    return null_space_x<kSmall>(P, r, first, rows);
+  return null_space_x<Eigen::Dynamic>(P, r, first, rows);
 }
 
 nb::object augmented_solution(handle products_, handle rhs_, std::int64_t first,

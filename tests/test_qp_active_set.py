@@ -534,8 +534,8 @@ def test_level_values_are_the_residuals_and_the_sides_at_x(n_eq):
 
 
 def test_the_equality_first_step_is_the_null_space_recursion():
-    """The strict equality-first step on a solver's stack (one compiled LU of the augmented
-    system) against the null-space recursion written out in numpy (lstsq and SVD), with a hard
+    """The strict equality-first step on a solver's stack (the compiled null-space method)
+    against the null-space recursion written out in numpy (lstsq and SVD), with a hard
     equality and a level without rows; and it declines (None) where the augmented system is
     singular: levels above the last that cannot all be met (dependent rows), or a last level
     that leaves x undetermined."""
@@ -576,6 +576,53 @@ def test_the_equality_first_step_is_the_null_space_recursion():
     )
     stack = Stack(N, (1, 2), 0, 0)
     assert validate(loose, N, (1, 2), 0, 0, stack).bad is None
+    assert _augmented_solution(stack) is None
+
+
+def test_rows_on_one_variable_fix_it_exactly_in_the_equality_first_step():
+    """Rows above the last level with one nonzero entry (such as the motion scale's "s = 1")
+    fix their variable to its target exactly, to the last bit, and the other variables are the
+    null-space recursion's (numpy, the fixed variables substituted); two such rows on one
+    variable, or a row of zeros, make the system singular: None (the SVD recursion runs)."""
+    from hqp_hybrid.qp.unconstrained import _augmented_solution
+
+    rng = np.random.default_rng(15)
+    rows = (1, 3, 1, N - 2)
+    for trial in range(30):
+        c = rng.uniform(0.5, 80.0)
+        singleton = np.zeros((1, N))
+        singleton[0, N - 1] = rng.uniform(0.5, 2.0)  # a_ij s = t: s = t / a_ij
+        dense = rng.normal(size=(3, N))
+        last = rng.normal(size=(N - 2, N))
+        E, e = rng.normal(size=(1, N)), rng.normal(size=1)
+        E[0, N - 1] = 0.0
+        force = np.zeros((1, N))
+        force[0, 0] = 1.0
+        b = [rng.normal(size=1), rng.normal(size=3), np.array([c]), rng.normal(size=N - 2)]
+        A = [force, dense, singleton, last]
+        prob = Problem(levels=[Level(f"L{k}", A[k], b[k]) for k in range(4)], E=E, e=e)
+        stack = Stack(N, rows, 1, 0)
+        assert validate(prob, N, rows, 1, 0, stack).bad is None
+        x = _augmented_solution(stack)
+        assert x[N - 1] == c / singleton[0, N - 1] and x[0] == b[0][0], trial
+        # the rest: x_F = argmin ‖A_F x_F − (b − A_fix x_fix)‖ subject to the coupled rows
+        fix = [0, N - 1]
+        F = [j for j in range(N) if j not in fix]
+        H = np.vstack([E, dense])
+        h = np.concatenate([e, b[1]]) - H[:, fix] @ x[fix]
+        x0 = np.linalg.lstsq(H[:, F], h, rcond=None)[0]
+        Z = np.linalg.svd(H[:, F])[2][H.shape[0] :].T
+        t = b[3] - last[:, fix] @ x[fix] - last[:, F] @ x0
+        want = x0 + Z @ np.linalg.lstsq(last[:, F] @ Z, t, rcond=None)[0]
+        np.testing.assert_allclose(x[F], want, rtol=1e-9, atol=1e-9)
+    # two rows fixing one variable (consistent or not), and a row of zeros: singular
+    twice = Problem(levels=[Level(f"L{k}", A[k], b[k]) for k in range(4)], E=singleton, e=e)
+    stack = Stack(N, rows, 1, 0)
+    assert validate(twice, N, rows, 1, 0, stack).bad is None
+    assert _augmented_solution(stack) is None
+    zero = Problem(levels=[Level(f"L{k}", A[k], b[k]) for k in range(4)], E=0 * E, e=0 * e)
+    stack = Stack(N, rows, 1, 0)
+    assert validate(zero, N, rows, 1, 0, stack).bad is None
     assert _augmented_solution(stack) is None
 
 

@@ -82,14 +82,18 @@ def kkt_solution(
         [ Sᵀ  0 ] [x] = [0]
 
     whose rows on A_L give y_L = b_L − A_L x, so that Sᵀ y = 0 is A_Lᵀ A_L x + Rᵀ y_R = A_Lᵀ b_L:
-    the same x (and λ = y_R), the same singular cases, and no A_Lᵀ A_L to form.
+    the same x (and λ = y_R), the same singular cases, and no A_Lᵀ A_L to form. Its x is found
+    by the null-space method (compiled): the rows of R with one nonzero entry fix their
+    variable exactly, a pivoted QR of the other rows gives their solution and null space, and
+    the last level is solved by least squares in that null space (see
+    ``_certificate.augmented_solution``).
     """
     if stack is not None and strict:
         return _augmented_solution(stack)
     levels = stack.live if stack is not None else [k for k in range(len(A)) if A[k].shape[0]]
     if not levels:
         return None
-    if strict:  # (with a stack, solved above in the augmented form)
+    if strict:  # (with a stack, solved above in the augmented form's null space)
         last = levels[-1]
         H = A[last].T @ A[last]
         g = A[last].T @ b[last]
@@ -118,9 +122,9 @@ def kkt_solution(
 
 
 def _augmented_solution(stack: Stack) -> FloatArray | None:
-    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form (one
-    compiled LU with partial pivoting, ``_certificate.augmented_solution``: the same test of
-    its pivots as ``_solve``)."""
+    """:func:`kkt_solution` of the strict hierarchy in ``stack``, in its augmented form, by the
+    null-space method (``_certificate.augmented_solution``; None where that system is
+    singular)."""
     if not stack.live:
         return None
     last = stack.live[-1]
