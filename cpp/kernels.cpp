@@ -500,8 +500,10 @@ double scale_column(Column&& column) {
 // H = I − (2 / vᵀv) v vᵀ, whose last two columns span ν⊥ exactly, are T's first two; for m = 6
 // T's rotation block is the identity; Q's last column is ``nu``. I in free mode (no ``nu``).
 // The same arithmetic, in the same order, as the Python function.
-Mat task_basis(const std::optional<nv::VectorView>& nu, Index m) {
-  Mat Q = Mat::Identity(m, m);
+using Basis = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
+
+Basis task_basis(const std::optional<nv::VectorView>& nu, Index m) {
+  Basis Q = Basis::Identity(m, m);
   if (!nu) return Q;
   const double n0 = (*nu)[0], n1 = (*nu)[1], n2 = (*nu)[2];
   const double v[3] = {n0 + (n0 >= 0.0 ? 1.0 : -1.0), n1, n2};
@@ -548,10 +550,11 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
                     handle u_, handle b_scale_, handle b_force_, handle ub_, double f_star) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
+  if (m > 6) throw nb::value_error("J must have at most 6 rows (the task's dimension)");
   const auto nu = nv::optional_vector(nu_, m, "nu");
   const Index n_var = n + (nu ? 2 : 1);
   if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
-  const Mat Q = task_basis(nu, m);
+  const Basis Q = task_basis(nu, m);
   const auto dJv = nv::vector(dJv_, m, "dJv");
   const auto damping = nv::vector(damping_, m, "damping");
   auto A_motion = nv::out_matrix(A_motion_, rows, n_var, "A_motion");
@@ -588,6 +591,45 @@ nb::tuple qp_d_rows(handle J_, handle M_, handle U_, handle dJv_, handle a_p_, h
   return nb::make_tuple(c, tau_b_obj);
 }
 
+// The arithmetic of qp_k_rows, its work matrices of at most ``MaxCols`` columns (n + 3; m ≤ 6
+// rows) so that nothing is allocated (Eigen::Dynamic: any n).
+template <int MaxCols>
+std::optional<std::pair<double, double>> qp_k_fill(
+    const nv::MatrixView& J, const nv::VectorView& h, const nv::VectorView& w_p,
+    const nv::VectorView& damping, const nv::VectorView& comp, const Basis& Q,
+    const nv::VectorView& posture, Index rows, nv::MatrixOut& A_motion, nv::VectorOut& b_motion,
+    std::optional<nv::MatrixOut>& A_post, std::optional<nv::VectorOut>& b_post,
+    std::optional<nv::MatrixOut>& contact_row) {
+  using Work = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, MaxCols>;
+  using Square = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
+  const Index m = J.rows(), n = J.cols();
+  Eigen::LLT<Square> llt(Square(J * J.transpose()));
+  if (llt.info() != Eigen::Success) return std::nullopt;
+  Work task(m, n + 3);
+  task.col(0).noalias() = J * h;
+  task.middleCols(1, n) = J;
+  llt.solveInPlace(task.leftCols(n + 1));
+  task.col(n + 1) = w_p - damping;
+  task.col(n + 2) = task.col(0) + damping - comp;
+  if (!task.allFinite()) return std::nullopt;
+  Work out(m, n + 3);
+  out.noalias() = Q.transpose() * task;
+  const double c = scale_column(out.col(n + 1).head(rows));
+  A_motion = out.block(0, 1, rows, n + 1);
+  b_motion = out.col(n + 2).head(rows);
+  if (A_post) {
+    A_post->leftCols(n).noalias() = -J.transpose() * task.middleCols(1, n);
+    A_post->leftCols(n).diagonal().array() += 1.0;
+    b_post->noalias() = A_post->leftCols(n) * (h + posture);
+  }
+  double nu_Wh = 0.0;
+  if (contact_row) {
+    contact_row->row(0).head(n) = out.row(m - 1).segment(1, n);
+    nu_Wh = out(m - 1, 0);
+  }
+  return std::make_pair(c, nu_Wh);
+}
+
 // QP-K's rows of one tick (hqp_hybrid.formulation.qp_k), written into the formulation's
 // arrays, or None when J Jᵀ is not positive definite (the tool Jacobian lost rank), with
 // Q = task_basis(ν) (I in free mode, ``nu`` None):
@@ -609,40 +651,36 @@ nb::object qp_k_rows(handle J_, handle h_, handle w_p_, handle damping_, handle 
                      handle l_, handle u_, double f_star, double f_max) {
   const auto J = nv::matrix(J_, -1, -1, "J");
   const Index m = J.rows(), n = J.cols();
+  if (m > 6) throw nb::value_error("J must have at most 6 rows (the task's dimension)");
   if (rows < 0 || rows > m) throw nb::value_error("rows must lie in [0, m]");
   const auto h = nv::vector(h_, n, "h");
   const auto damping = nv::vector(damping_, m, "damping");
-  const Mat Q = task_basis(nv::optional_vector(nu_, m, "nu"), m);
+  const Basis Q = task_basis(nv::optional_vector(nu_, m, "nu"), m);
   auto A_motion = nv::out_matrix(A_motion_, rows, n + 1, "A_motion");
   auto b_motion = nv::out_vector(b_motion_, rows, "b_motion");
-  Eigen::LLT<Mat> llt(J * J.transpose());
-  if (llt.info() != Eigen::Success) return nb::none();
-  Mat task(m, n + 3);
-  task.col(0) = J * h;
-  task.middleCols(1, n) = J;
-  llt.solveInPlace(task.leftCols(n + 1));
-  task.col(n + 1) = nv::vector(w_p_, m, "w_p") - damping;
-  task.col(n + 2) = task.col(0) + damping - nv::vector(comp_, m, "compensation");
-  if (!task.allFinite()) return nb::none();
-  nv::RowMajor out(m, n + 3);
-  out.noalias() = Q.transpose() * task;
-  const double c = scale_column(out.col(n + 1).head(rows));
-  A_motion = out.block(0, 1, rows, n + 1);
-  b_motion = out.col(n + 2).head(rows);
+  const auto w_p = nv::vector(w_p_, m, "w_p");
+  const auto comp = nv::vector(comp_, m, "compensation");
+  const auto posture = nv::vector(posture_, n, "posture");
+  std::optional<nv::MatrixOut> A_post, contact_row;
+  std::optional<nv::VectorOut> b_post;
   if (!A_post_.is_none()) {
-    auto A_post = nv::out_matrix(A_post_, n, n + 1, "A_post");
-    A_post.leftCols(n) = -J.transpose() * task.middleCols(1, n);
-    A_post.leftCols(n).diagonal().array() += 1.0;
-    nv::out_vector(b_post_, n, "b_post").noalias() =
-        A_post.leftCols(n) * (h + nv::vector(posture_, n, "posture"));
+    A_post.emplace(nv::out_matrix(A_post_, n, n + 1, "A_post"));
+    b_post.emplace(nv::out_vector(b_post_, n, "b_post"));
   }
-  double nu_Wh = 0.0;
-  if (!contact_row_.is_none()) {
-    auto row = nv::out_matrix(contact_row_, 1, n + 1, "contact_row");
-    row.row(0).head(n) = out.row(m - 1).segment(1, n);
-    if (!contact_C_.is_none())
-      nv::out_matrix(contact_C_, 1, n + 1, "contact_C").row(0).head(n) = row.row(0).head(n);
-    nu_Wh = out(m - 1, 0);
+  if (!contact_row_.is_none())
+    contact_row.emplace(nv::out_matrix(contact_row_, 1, n + 1, "contact_row"));
+  const auto found =
+      n + 3 <= 16 ? qp_k_fill<16>(J, h, w_p, damping, comp, Q, posture, rows, A_motion, b_motion,
+                                  A_post, b_post, contact_row)
+                  : qp_k_fill<Eigen::Dynamic>(J, h, w_p, damping, comp, Q, posture, rows,
+                                              A_motion, b_motion, A_post, b_post, contact_row);
+  if (!found) return nb::none();
+  const auto [c, nu_Wh] = *found;
+  if (contact_row) {
+    if (!contact_C_.is_none()) {
+      auto C_row = nv::out_matrix(contact_C_, 1, n + 1, "contact_C");
+      C_row.row(0).head(n) = contact_row->row(0).head(n);
+    }
     if (!b_force_.is_none()) {
       nv::out_vector(b_force_, 1, "b_force")[0] = nu_Wh - f_star;
       nv::out_vector(l_, 1, "l")[0] = nu_Wh - f_max;  // (l, u: the contact row's alone)
