@@ -262,7 +262,7 @@ class Stack:
         self.lb, self.ub = self.limits[0, n_ineq:], self.limits[1, n_ineq:]
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         self._checked: Checked | None = None
-        self._owned: tuple[Problem, tuple[float, ...]] | None = None
+        self._owned: tuple[Problem, Checked] | None = None
 
     def own(self, problem: Problem) -> None:
         """Take ``problem`` as this stack's own: its arrays are this stack's views (its levels a
@@ -295,7 +295,7 @@ class Stack:
         ):
             if names is not None and len(names) != size:
                 raise ValueError(f"{what} has {len(names)} names, expected {size}")
-        self._owned = (problem, tuple(weights))
+        self._owned = (problem, self.checked(tuple(weights)))
 
     @property
     def shared(self) -> bool:
@@ -303,11 +303,17 @@ class Stack:
         problem's, and no other problem may be copied in."""
         return self._owned is not None
 
-    def owned_weights(self, problem: Problem) -> tuple[float, ...] | None:
-        """The levels' weights of ``problem`` if this stack owns it (see :meth:`own`), else
-        None."""
+    def owned(self, problem: Problem) -> Checked | None:
+        """The :class:`Checked` of ``problem`` (views of this stack, its numbers not checked)
+        if this stack owns it (see :meth:`own`), else None."""
         owned = self._owned
         return owned[1] if owned is not None and owned[0] is problem else None
+
+    def numbers_usable(self) -> bool:
+        """Whether the numbers in this stack pass the guard's checks where they are: finite
+        rows and targets, each lower limit at most its upper one, none +inf below or −inf
+        above (one compiled pass, ``_guard.check_stack``)."""
+        return _guard.check_stack(self.products, self.rhs, self.limits, self.n_ineq)
 
     def checked(self, weights: tuple[float, ...]) -> Checked:
         """The :class:`Checked` of the data in this stack, as views of it (made again only when
@@ -382,10 +388,10 @@ def validate(
             f"level_rows={list(level_rows)}"
         )
     if stack is not None:
-        weights = stack.owned_weights(problem)
-        if weights is not None:  # the stack's own arrays: their numbers checked in place
-            if _guard.check_stack(stack.products, stack.rhs, stack.limits, stack.n_ineq):
-                return stack.checked(weights)
+        owned = stack.owned(problem)
+        if owned is not None:  # the stack's own arrays: their numbers checked in place
+            if stack.numbers_usable():
+                return owned
             return validate(problem, n_var, level_rows, n_eq, n_ineq)  # (its message)
         if stack.shared:
             raise ValueError(

@@ -192,6 +192,23 @@ class HierarchicalSolver:
         self._at_names: tuple[RowName, ...] | None = None
         self._named: dict[bytes, tuple[str, ...]] = {}
         self._raised: tuple[int, float] | None = None  # a band's variable's lower limit, kept
+        # the sides at the last equality-first x: (code, the names' objects, active, beyond)
+        self._eq_sides: tuple[bytes, object, object, tuple[str, ...], bool] = (
+            b"",
+            None,
+            None,
+            (),
+            False,
+        )
+        # the compiled equality-first step's arguments (strict, some level with rows)
+        self._eq_args: tuple | None = None
+        if self._stack.live:
+            last = self._stack.live[-1]
+            self._eq_args = (
+                self._stack.products, self._stack.rhs, self._stack.limits, self.n_eq,
+                self.level_rows, self._stack.starts[last], self.level_rows[last],
+                settings.active_tol,
+            )  # fmt: skip
 
     def solve(self, problem: Problem) -> QPResult:
         """Solve one tick's problem (see :class:`~hqp_hybrid.qp.problem.QPResult`). The
@@ -220,7 +237,9 @@ class HierarchicalSolver:
     def _solve(self, problem: Problem) -> QPResult:
         """:meth:`solve`'s work."""
         stack = self._stack  # (HardRows and checked keep views of it only for this call)
-        checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq, stack)
+        checked = stack.owned(problem)  # (a problem built in the stack: checked where it is)
+        if checked is None or not stack.numbers_usable():
+            checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq, stack)
         n_levels = len(self.level_rows)
         if checked.bad is not None:
             return self._result(None, "bad_data", checked, 0, (), 0)
@@ -259,9 +278,13 @@ class HierarchicalSolver:
             found = self._equality_first(checked, strict)
             if found is not None:  # (x finite) the levels' residuals and the sides at x
                 x, residuals, code = found
-                if not code.strip(b"\0"):  # no row at a limit
-                    return self._result(x, "solved", checked, n_levels, (), 0, residuals)
-                active, _, beyond = self._sides(code, self._names(problem))
+                memo = self._eq_sides  # the last such tick's sides, named (they repeat)
+                names = (problem.ineq_names, problem.bound_names)
+                if memo[0] == code and memo[1] is names[0] and memo[2] is names[1]:
+                    active, beyond = memo[3], memo[4]
+                else:
+                    active, _, beyond = self._sides(code, self._names(problem))
+                    self._eq_sides = (code, *names, active, beyond)
                 if not beyond:  # (no row leaves its limits)
                     return self._result(x, "solved", checked, n_levels, active, 0, residuals)
         iterations = 0
@@ -354,12 +377,8 @@ class HierarchicalSolver:
         system is singular."""
         stack = self._stack
         kkt = True
-        if strict and stack.live:
-            last = stack.live[-1]
-            found = _certificate.equality_first(
-                stack.products, stack.rhs, stack.limits, self.n_eq, self.level_rows,
-                stack.starts[last], stack.level_rows[last], self.settings.active_tol,
-            )  # fmt: skip
+        if strict and self._eq_args is not None:
+            found = _certificate.equality_first(*self._eq_args)
             if found is not None:
                 return found
             kkt = False  # (singular: the same system would be solved again)
@@ -565,7 +584,7 @@ class HierarchicalSolver:
             if (
                 type(A) is np.ndarray
                 and not A.flags.writeable
-                and (A.base is None or self._stack.owned_weights(problem) is not None)
+                and (A.base is None or self._stack.owned(problem) is not None)
             ):
                 a = float(A[0, band.j])
                 self._band_of = (tuple(levels), (band.k, band.j, band.row, a, band.backoff), same)
