@@ -209,6 +209,7 @@ class Stack:
         "C",
         "E",
         "G0",
+        "_check_args",
         "_checked",
         "_owned",
         "_weights",
@@ -263,6 +264,7 @@ class Stack:
         self._weights: tuple[tuple[float, ...], FloatArray] | None = None
         self._checked: Checked | None = None
         self._owned: tuple[Problem, Checked] | None = None
+        self._check_args = (self.products, self.rhs, self.limits, n_ineq)
 
     def own(self, problem: Problem) -> None:
         """Take ``problem`` as this stack's own: its arrays are this stack's views (its levels a
@@ -313,7 +315,7 @@ class Stack:
         """Whether the numbers in this stack pass the guard's checks where they are: finite
         rows and targets, each lower limit at most its upper one, none +inf below or −inf
         above (one compiled pass, ``_guard.check_stack``)."""
-        return _guard.check_stack(self.products, self.rhs, self.limits, self.n_ineq)
+        return _guard.check_stack(*self._check_args)
 
     def checked(self, weights: tuple[float, ...]) -> Checked:
         """The :class:`Checked` of the data in this stack, as views of it (made again only when
