@@ -41,20 +41,20 @@ from hqp_hybrid.state import RobotState
 class KTick(TickProblem):
     """QP-K's problem of one tick: x = τ; the normal force −νᵀ W (τ − h)."""
 
-    __slots__ = ("_a_n", "_a_row", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
+    __slots__ = ("_a_row", "_names", "_nu_Wh", "contact", "qp", "scale_unit")
 
     def __init__(
         self,
         qp: Problem,
-        a_n: np.ndarray | None,
+        a_row: np.ndarray | None,
         nu_Wh: float,
         unit: float,
         names: tuple[str, ...] | None = None,
     ) -> None:
+        """``a_row``: the contact row νᵀ W (τ's coefficients and s's 0; None in free mode)."""
         self.qp = qp
-        self.contact = a_n is not None
-        self._a_n = a_n
-        self._a_row = None if a_n is None else a_n[0]
+        self.contact = a_row is not None
+        self._a_row = a_row
         self._nu_Wh = nu_Wh
         self.scale_unit = unit
         self._names = names
@@ -101,12 +101,16 @@ class QPK(Formulation):
         # each mode's arrays the build's compiled call writes, in its order (the hard rows:
         # the contact row, also the force level's matrix, then q̈'s)
         self._outputs: dict[bool, tuple[np.ndarray | None, ...]] = {}
+        self._contact_row: dict[bool, np.ndarray | None] = {}
         for contact in (False, True):
             dims = self.dims(contact)
             self._motion_rows[contact] = dims.level_rows["motion"]
             arrays = ModeArrays(self, dims)
             A, b = arrays.A, arrays.b
             posture = n > m
+            # the contact row νᵀ W (the force level's, also C's first): νᵀWτ low is pushing
+            # hard, high pulling
+            self._contact_row[contact] = A["force"][0] if contact else None
             self._outputs[contact] = (
                 A["motion"], b["motion"],
                 A["posture"] if posture else None, b["posture"] if posture else None,
@@ -130,7 +134,7 @@ class QPK(Formulation):
         n = self.n
         contact = ref.normal is not None
         arrays = self._modes[contact]
-        A, C, l, u = arrays.A, arrays.C, arrays.l, arrays.u  # noqa: E741
+        C, l, u = arrays.C, arrays.l, arrays.u  # noqa: E741
         # Tᵀ W τ − s Tᵀ (w_p − w_d) = Tᵀ (W h + w_d − c_t S_p F_c), w_d = −K_d ẋ kept whole;
         # W = (J Jᵀ)⁻¹ J, the motion level, the posture rows, the contact row νᵀ W and the
         # scale's and force's targets and bounds in one compiled call
@@ -150,8 +154,6 @@ class QPK(Formulation):
         if found is None:
             raise np.linalg.LinAlgError("J Jᵀ is singular: the tool Jacobian lost rank")
         unit, nu_Wh = found
-        # the contact row νᵀ W (also C's first): νᵀWτ low is pushing hard, high pulling
-        a_n = A["force"] if contact else None
         if self.qdd_limits:
             offset = _qdd_offset(state, ref)  # q̈ = M⁻¹τ − offset
             k = 1 if contact else 0
@@ -162,7 +164,7 @@ class QPK(Formulation):
             arrays.lb[:n] = bounds.tau_lo
             arrays.ub[:n] = bounds.tau_hi
         qp = arrays.problem(bounds, self._names_contact if contact else self._names_free)
-        return KTick(qp, a_n, nu_Wh, unit, arrays.names)
+        return KTick(qp, self._contact_row[contact], nu_Wh, unit, arrays.names)
 
     def qdd_fits(self, state: RobotState, ref: Reference, bounds: Bounds, tau: np.ndarray) -> bool:
         """The QP's q̈ rows at τ (the same arithmetic as :meth:`build`): q̈_lo + o ≤ M⁻¹ τ ≤
