@@ -311,11 +311,14 @@ class Stack:
         owned = self._owned
         return owned[1] if owned is not None and owned[0] is problem else None
 
-    def numbers_usable(self) -> bool:
-        """Whether the numbers in this stack pass the guard's checks where they are: finite
-        rows and targets, each lower limit at most its upper one, none +inf below or −inf
-        above (one compiled pass, ``_guard.check_stack``)."""
-        return _guard.check_stack(*self._check_args)
+    def owned_usable(self, problem: Problem) -> Checked | None:
+        """:meth:`owned`, when the numbers in this stack also pass the guard's checks where
+        they are: finite rows and targets, each lower limit at most its upper one, none +inf
+        below or −inf above (one compiled pass, ``_guard.check_stack``); else None."""
+        owned = self._owned
+        if owned is None or owned[0] is not problem:
+            return None
+        return owned[1] if _guard.check_stack(*self._check_args) else None
 
     def checked(self, weights: tuple[float, ...]) -> Checked:
         """The :class:`Checked` of the data in this stack, as views of it (made again only when
@@ -390,10 +393,10 @@ def validate(
             f"level_rows={list(level_rows)}"
         )
     if stack is not None:
-        owned = stack.owned(problem)
-        if owned is not None:  # the stack's own arrays: their numbers checked in place
-            if stack.numbers_usable():
-                return owned
+        if stack.owned(problem) is not None:  # the stack's arrays: their numbers checked there
+            usable = stack.owned_usable(problem)
+            if usable is not None:
+                return usable
             return validate(problem, n_var, level_rows, n_eq, n_ineq)  # (its message)
         if stack.shared:
             raise ValueError(

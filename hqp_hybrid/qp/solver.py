@@ -237,8 +237,8 @@ class HierarchicalSolver:
     def _solve(self, problem: Problem) -> QPResult:
         """:meth:`solve`'s work."""
         stack = self._stack  # (HardRows and checked keep views of it only for this call)
-        checked = stack.owned(problem)  # (a problem built in the stack: checked where it is)
-        if checked is None or not stack.numbers_usable():
+        checked = stack.owned_usable(problem)  # (a problem built in the stack: checked there)
+        if checked is None:
             checked = validate(problem, self.n_var, self.level_rows, self.n_eq, self.n_ineq, stack)
         n_levels = len(self.level_rows)
         if checked.bad is not None:
@@ -285,8 +285,8 @@ class HierarchicalSolver:
                 else:
                     active, _, beyond = self._sides(code, self._names(problem))
                     self._eq_sides = (code, *names, active, beyond)
-                if not beyond:  # (no row leaves its limits)
-                    return self._result(x, "solved", checked, n_levels, active, 0, residuals)
+                if not beyond:  # (no row leaves its limits): the optimum
+                    return QPResult(x, True, "solved", residuals, n_levels, active, 0, self.backend)
         iterations = 0
         if not band_made:
             band = self._make_band(problem, checked, hard)
