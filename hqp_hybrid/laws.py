@@ -29,7 +29,7 @@ from hqp_hybrid.selection import tangent_basis
 from hqp_hybrid.state import RobotState
 
 
-@dataclass
+@dataclass(slots=True)
 class Reference:
     """Task-space references of one tick, m = 3 (position) or 6 (pose).
 
