@@ -87,7 +87,8 @@ class QPPath:
         if self.options.fast_path and self._closed_form_fits(tick):
             return tick.command(tick.closed_form, self.backend, "fast_path", tick.ref.f_star)
         problem = tick.problem
-        result = self.solvers[tick.contact].solve(problem.qp)
+        contact = problem.contact  # (the tick's mode)
+        result = self.solvers[contact].solve(problem.qp)
         self.last_problem, self.last_solution = problem, result.x
         if not result.ok:
             return clipped_command(
@@ -101,7 +102,7 @@ class QPPath:
             short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
             degraded = _motion_for_scale(short_levels)
         fault: str | None = None
-        if letting_go and tick.contact and self._resting is not None:
+        if letting_go and contact and self._resting is not None:
             if not motion_met(problem, residuals):
                 rest = self._rest(problem)
                 if rest is not None:
@@ -112,7 +113,7 @@ class QPPath:
                     short_levels = problem.short_levels(residuals, problem.x_of(tick.closed_form))
                     degraded = _motion_for_scale(short_levels)
         tau, f_cmd, scale = problem.decode(x, tick.bounds)  # (τ within the solver's tolerance)
-        short = tick.contact and abs(f_cmd - tick.force_target()) > self.safety.force_tolerance
+        short = contact and abs(f_cmd - tick.force_target()) > self.safety.force_tolerance
         if short and fault is None:
             if self.safety.force_fallback:
                 return clipped_command(

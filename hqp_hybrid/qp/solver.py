@@ -243,7 +243,6 @@ class HierarchicalSolver:
         n_levels = len(self.level_rows)
         if checked.bad is not None:
             return self._result(None, "bad_data", checked, 0, (), 0)
-        G0, norms, p = stack.G0, stack.row_norms, self.n_ineq
         hard = stack.hard
         ws = self._working_set
         strict = self.priorities == "strict"
@@ -253,7 +252,6 @@ class HierarchicalSolver:
         band_made = not strict
         if strict and not self._band_known(problem.levels, hard):
             band, band_made = self._make_band(problem, checked, hard), True
-        native = self._native
         if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
             # about what a hit saves); when they mostly miss (states that jump from tick to
@@ -291,6 +289,7 @@ class HierarchicalSolver:
         if not band_made:
             band = self._make_band(problem, checked, hard)
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
+        G0, norms, p, native = stack.G0, stack.row_norms, self.n_ineq, self._native
         if native is not None:
             x, iterations, band_set = self._native_certified(hard, band)
             if x is not None:
