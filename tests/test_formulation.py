@@ -297,6 +297,8 @@ def test_qp_d_rows_kernel_names_bad_arrays(panda):
         _kernels.qp_d_rows(**{**args, "rows": 7})
     with pytest.raises(TypeError, match="nu"):
         _kernels.qp_d_rows(**{**args, "nu": ref.nu.astype(np.float32)})
+    with pytest.raises(ValueError, match="J must have at most 6 rows"):  # (the task's Q is 6×6)
+        _kernels.qp_d_rows(**{**args, "J": np.zeros((7, panda.nv)), "nu": np.zeros(7)})
 
 
 def test_qp_k_rows_are_their_definition(panda):
@@ -338,6 +340,47 @@ def test_qp_k_rows_are_their_definition(panda):
             assert "force" not in levels
         np.testing.assert_array_equal(qp.lb[:n], bounds.tau_lo)
         np.testing.assert_array_equal(qp.ub[:n], bounds.tau_hi)
+        assert qp.ub[n] == pytest.approx(c, rel=1e-12)  # σ = c s ≤ c
+
+
+@pytest.mark.parametrize("n", [7, 14])
+def test_qp_k_rows_kernel_is_its_definition_at_any_size(n):
+    """The compiled QP-K rows against numpy on random data, at 7 joints and at 14 (past the
+    kernel's fixed capacity of n + 3 ≤ 16 columns): every array it writes, and (c, νᵀ W h)."""
+    from hqp_hybrid.selection import tangent_basis
+
+    rng = np.random.default_rng(n)
+    J, h, posture = rng.normal(size=(6, n)), rng.normal(size=n), rng.normal(size=n)
+    w_p, damping, comp = rng.normal(size=(3, 6))
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    nu = np.concatenate([normal, np.zeros(3)])
+    out = dict(
+        A_motion=np.zeros((5, n + 1)), b_motion=np.zeros(5), A_post=np.zeros((n, n + 1)),
+        b_post=np.zeros(n), contact_row=np.zeros((1, n + 1)), contact_C=np.zeros((1, n + 1)),
+        b_scale=np.zeros(1), ub=np.full(n + 1, np.inf), b_force=np.zeros(1), l=np.zeros(1),
+        u=np.zeros(1),
+    )  # fmt: skip
+    c, nu_Wh = _kernels.qp_k_rows(
+        J=J, h=h, w_p=w_p, damping=damping, compensation=comp, nu=nu, posture=posture, rows=5,
+        f_star=3.0, f_max=50.0, **out,
+    )  # fmt: skip
+    W = np.linalg.lstsq(J @ J.T, J, rcond=None)[0]
+    T = tangent_basis(normal, 6)
+    col = T.T @ (w_p - damping)
+    want_c = np.linalg.norm(col)
+    N_K = np.eye(n) - J.T @ W
+    assert c == pytest.approx(want_c, rel=1e-12) and nu_Wh == pytest.approx(nu @ W @ h)
+    close = dict(rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(out["A_motion"], np.hstack([T.T @ W, (-col / c)[:, None]]), **close)
+    np.testing.assert_allclose(out["b_motion"], T.T @ (W @ h + damping - comp), **close)
+    np.testing.assert_allclose(out["A_post"][:, :n], N_K, **close)
+    np.testing.assert_allclose(out["b_post"], N_K @ (h + posture), **close)
+    for row in (out["contact_row"], out["contact_C"]):
+        np.testing.assert_allclose(row, [[*(nu @ W), 0.0]], **close)
+    assert out["b_scale"][0] == c and out["ub"][n] == c and np.all(out["ub"][:n] == np.inf)
+    assert out["b_force"][0] == nu_Wh - 3.0 and out["l"][0] == nu_Wh - 50.0
+    assert out["u"][0] == nu_Wh
 
 
 def test_qp_k_rows_report_a_jacobian_out_of_rank(panda):

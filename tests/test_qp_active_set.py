@@ -579,6 +579,30 @@ def test_the_equality_first_step_is_the_null_space_recursion():
     assert _augmented_solution(stack) is None
 
 
+def test_the_equality_first_step_past_its_fixed_capacity():
+    """With 20 variables (past the 16 of the step's allocation-free matrices) the step is the
+    same null-space method: against the recursion written out in numpy (lstsq and SVD)."""
+    from hqp_hybrid.qp.unconstrained import _augmented_solution
+
+    n, rows = 20, (1, 6, 1, 20)
+    rng = np.random.default_rng(16)
+    for _ in range(10):
+        levels = [[rng.normal(size=(r, n)), rng.normal(size=r)] for r in rows]
+        levels[2][0] = np.eye(n)[[n - 1]]  # a row on one variable
+        E, e = rng.normal(size=(2, n)), rng.normal(size=2)
+        prob = Problem(levels=[Level(f"L{k}", A, b) for k, (A, b) in enumerate(levels)], E=E, e=e)
+        stack = Stack(n, rows, 2, 0)
+        assert validate(prob, n, rows, 2, 0, stack).bad is None
+        x = _augmented_solution(stack)
+        held = np.vstack([E] + [A for A, _ in levels[:3]])
+        target = np.concatenate([e] + [b for _, b in levels[:3]])
+        x0 = np.linalg.lstsq(held, target, rcond=None)[0]
+        Z = np.linalg.svd(held)[2][held.shape[0] :].T
+        A, b = levels[3]
+        want = x0 + Z @ np.linalg.lstsq(A @ Z, b - A @ x0, rcond=None)[0]
+        np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-9)
+
+
 def test_rows_on_one_variable_fix_it_exactly_in_the_equality_first_step():
     """Rows above the last level with one nonzero entry (such as the motion scale's "s = 1")
     fix their variable to its target exactly, to the last bit, and the other variables are the

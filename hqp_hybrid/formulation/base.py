@@ -218,8 +218,7 @@ class ModeArrays:
     They are the views of one :class:`~hqp_hybrid.qp.guards.Stack` (``stack``), the
     layout a :class:`~hqp_hybrid.qp.HierarchicalSolver` solves from: a solver built on that
     stack takes the problems of :meth:`problem` as they are, their numbers checked where they
-    are, nothing copied (solving another problem with that solver copies it into the same
-    arrays).
+    are, nothing copied (and refuses any other problem, which would overwrite them).
 
     Zeros (the bounds ∓inf) until a build writes them; entries no build writes keep the values
     the formulation's constructor gave them (e.g. the zero columns of f and s in a level on q̈).
