@@ -277,6 +277,18 @@ def counted(fn, name: str, calls: list[str]):
     return wrapper
 
 
+def counting_solver(n: int, level_rows: list[int], n_ineq: int):
+    """A strict solver with DAQP's hierarchical mode (the default), and the list its calls of
+    DAQP append to: ``"solve"`` for the hierarchy, ``"rest"`` for the rest of a band."""
+    solver = HierarchicalSolver(n, level_rows, n_ineq=n_ineq)
+    native = solver._native
+    assert native is not None  # (DAQP's hierarchical mode: the default)
+    calls: list[str] = []
+    native.solve_rest = counted(native.solve_rest, "rest", calls)
+    native.solve = counted(native.solve, "solve", calls)
+    return solver, calls
+
+
 def test_a_band_opened_through_daqp_is_guessed_warm_on_the_next_tick():
     """After a tick whose band opened at DAQP's point, the next tick of the same problem is
     answered from the last working sets (the banded level's optimum's, as DAQP found it, and
@@ -289,12 +301,7 @@ def test_a_band_opened_through_daqp_is_guessed_warm_on_the_next_tick():
         ref = banded_reference(*case, BACKOFF)
         if ref is None:
             continue
-        solver = HierarchicalSolver(5, [2, 1, 5], n_ineq=8)
-        native = solver._native
-        assert native is not None  # (DAQP's hierarchical mode: the default)
-        calls: list[str] = []
-        native.solve_rest = counted(native.solve_rest, "rest", calls)
-        native.solve = counted(native.solve, "solve", calls)
+        solver, calls = counting_solver(5, [2, 1, 5], 8)
         first = solver.solve(problem(*case, BACKOFF))
         if not (first.ok and calls[:1] == ["solve"] and isinstance(solver._band_set, bytes)):
             continue  # (not a tick whose band opened at DAQP's point)
@@ -334,12 +341,7 @@ def test_a_band_opened_through_daqp_tries_its_edge_before_daqp_again():
         if ref is None:
             continue
         n, p = case[0].shape[1], case[4].shape[0]
-        solver = HierarchicalSolver(n, [1 if kind == "edge" else 2, 1, n], n_ineq=p)
-        native = solver._native
-        assert native is not None
-        calls: list[str] = []
-        native.solve_rest = counted(native.solve_rest, "rest", calls)
-        native.solve = counted(native.solve, "solve", calls)
+        solver, calls = counting_solver(n, [1 if kind == "edge" else 2, 1, n], p)
         res = solver.solve(problem(*case, BACKOFF))
         if not (res.ok and calls[:1] == ["solve"] and isinstance(solver._band_set, bytes)):
             continue  # (not a tick whose band opened at DAQP's point)
