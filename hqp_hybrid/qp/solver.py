@@ -227,9 +227,11 @@ class HierarchicalSolver:
                 row, lower = self._raised
                 self._stack.hard.lo0[row] = lower
 
-    def _make_band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
+    def _make_band(
+        self, problem: Problem, checked: Checked, hard: HardRows, known: bool
+    ) -> Band | None:
         """``_band``, its variable's lower limit kept for :meth:`solve` to put back."""
-        band = self._band(problem, checked, hard)
+        band = self._band(problem, checked, hard, known)
         if band is not None:
             self._raised = (band.row, float(hard.lo0[band.row]))
         return band
@@ -251,7 +253,7 @@ class HierarchicalSolver:
         band: Band | None = None
         band_made = not strict
         if strict and not self._band_known(problem.levels, hard):
-            band, band_made = self._make_band(problem, checked, hard), True
+            band, band_made = self._make_band(problem, checked, hard, known=False), True
         if strict and self.settings.equality_first and self._last_active and ws is not None:
             # the last optimum's working set, while such guesses mostly hit (a miss costs
             # about what a hit saves); when they mostly miss (states that jump from tick to
@@ -262,7 +264,7 @@ class HierarchicalSolver:
             ):
                 self._since_probe = 0
                 if not band_made:
-                    band, band_made = self._make_band(problem, checked, hard), True
+                    band, band_made = self._make_band(problem, checked, hard, known=True), True
                 found = self._certified(hard, ws, band)
                 self._hit_rate += _RATE_GAIN * (float(found is not None) - self._hit_rate)
                 if found is not None:
@@ -287,7 +289,7 @@ class HierarchicalSolver:
                     return QPResult(x, True, "solved", residuals, n_levels, active, 0, self.backend)
         iterations = 0
         if not band_made:
-            band = self._make_band(problem, checked, hard)
+            band = self._make_band(problem, checked, hard, known=True)
         band_lower = float(hard.lo0[band.row]) if band is not None else 0.0
         G0, norms, p, native = stack.G0, stack.row_norms, self.n_ineq, self._native
         if native is not None:
@@ -562,13 +564,13 @@ class HierarchicalSolver:
         k, row = cached[1][0], cached[1][2]
         return k < 0 or math.isfinite(float(hard.lo0[row]))
 
-    def _band(self, problem: Problem, checked: Checked, hard: HardRows) -> Band | None:
-        """The module's ``_band``, its checks skipped while the levels are the objects last checked
-        (frozen: the same backoffs) and the band level's own matrix is read-only (the same
-        variable and coefficient): then only the target b/a and the variable's lower bound are
-        new (the bound checked finite again)."""
+    def _band(self, problem: Problem, checked: Checked, hard: HardRows, known: bool) -> Band | None:
+        """The module's ``_band``, its checks skipped when ``known`` (``_band_known`` said so
+        this tick: the levels are the objects last checked, frozen, with the same backoffs, and
+        the band level's own matrix is read-only, the same variable and coefficient): then only
+        the target b/a is new."""
         levels = problem.levels
-        if self._band_known(levels, hard):
+        if known:
             k, j, row, a, backoff = self._band_of[1]  # type: ignore[index]
             return None if k < 0 else Band(k, j, row, float(checked.b[k][0]) / a, backoff)
         band = _band(problem, checked, hard)
